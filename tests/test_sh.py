@@ -338,6 +338,30 @@ def test_project_follows_the_frame():
     assert np.allclose(band2, np.linalg.norm(c[4:9], axis=0), rtol=0, atol=3e-4 * np.abs(c).max())
 
 
+@pytest.mark.parametrize(
+    "frame",
+    [np.eye(3), "turned", np.diag([1.0, 1.0, -1.0])],  # identity, a rotation, a mirror
+)
+@pytest.mark.parametrize("rule", [("centre", "centre"), ("centre", "edge"), ("edge", "edge")])
+def test_latlong_projection_is_the_texel_sum(frame, rule):
+    """The ring-by-ring lat-long route (and the texel route it falls back to for
+    rows of unequal texels) equals ``Σ L Y(frame d) Ω`` written out here in
+    float64, with directions from DESIGN.md's lat-long formula."""
+    from lightprobe.projections.latlong import LatLong
+
+    proj = LatLong(pixel_rule=rule)
+    pixels = np.random.default_rng(3).random((64, 128, 2)).astype(np.float32)
+    env = EnvMap(pixels[None], proj)
+    m = env.rotate(yaw=30, pitch=-50, roll=10).frame if isinstance(frame, str) else frame
+    env = EnvMap(pixels[None], proj, m)
+    u, v = proj.pixel_to_uv(*np.meshgrid(np.arange(128.0), np.arange(64.0)), env.shape)
+    phi, theta = 2 * np.pi * (u - 0.5), np.pi * v
+    d = np.stack([np.sin(theta) * np.sin(phi), np.cos(theta), -np.sin(theta) * np.cos(phi)], -1)
+    basis = sh.sh_basis(d @ m.T, 6)
+    ref = np.einsum("hwk,hw,hwc->kc", basis, env.solid_angles()[0], pixels.astype(np.float64))
+    np.testing.assert_allclose(sh.project(env, 6), ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+
+
 def test_project_of_an_empty_map_raises():
     empty = SimpleNamespace(
         solid_angles=lambda: np.zeros((1, 2, 4)),

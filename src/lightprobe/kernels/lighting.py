@@ -265,3 +265,22 @@ def sh_project(grid, frame, area, radiance, bands, norm):
                 for c in range(c_n):
                     part[b, k, c] += wk * radiance[t, c]
     return part.sum(axis=0)
+
+
+@nb.njit(parallel=True, cache=True, fastmath=True)
+def ring_sums(data, cos_m, sin_m, out):
+    """Fourier sums of every row: ``out[r, 2m] = Σ_j L[r, j] cos(mφ_j)``, ``out[r, 2m+1]``
+    the same with ``sin``, for ``m < cos_m.shape[0]`` (float64 ``(H, 2M, C)``)."""
+    h, w, c_n = data.shape
+    m_n = cos_m.shape[0]
+    for r in nb.prange(h):
+        for c in range(c_n):
+            row = data[r, :, c].astype(np.float64)
+            for m in range(m_n):
+                sc = 0.0
+                ss = 0.0
+                for j in range(w):
+                    sc += row[j] * cos_m[m, j]
+                    ss += row[j] * sin_m[m, j]
+                out[r, 2 * m, c] = sc
+                out[r, 2 * m + 1, c] = ss

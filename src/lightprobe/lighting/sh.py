@@ -110,17 +110,91 @@ def project(env, bands: int = 3) -> np.ndarray:
     """SH coefficients ``(bands², C)`` of an EnvMap, with exact texel solid angles.
 
     ``L_lm = Σ_texels L · Y_lm(d) · Ω`` with ``d`` each texel's direction in our
-    frame (``env.frame @`` its stored direction).
+    frame (``env.frame @`` its stored direction).  Lat-long maps take the
+    separable route of :func:`_project_latlong`; other projections evaluate the
+    basis texel by texel.
     """
     bands = check_bands(bands)
     area = env.solid_angles()
     if not np.any(area > 0):
         raise LightprobeError("cannot project an empty map onto spherical harmonics")
+    if env.projection.name == "latlong" and np.all(area == area[:, :, :1]):
+        return _project_latlong(env, bands, area[0, :, 0])
     grid = rs.grid(env.projection, env.shape)
     rad = np.ascontiguousarray(env.faces.reshape(-1, env.channels))
     return kl.sh_project(
         grid, env.frame, np.ascontiguousarray(area.ravel()), rad, bands, _norms(bands)
     )
+
+
+# Stored lat-long direction d -> p = _POLAR_Y @ d = (−d_z, d_x, d_y): the map's
+# pole (+Y) on p's z axis, and p's azimuth the map's longitude φ.
+_POLAR_Y = np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+
+
+def _project_latlong(env, bands: int, row_area: np.ndarray) -> np.ndarray:
+    """Projection of a lat-long map, one ring of latitude at a time.
+
+    Derivation.  A stored direction is ``d = Qᵀ p`` with ``Q`` =
+    :data:`_POLAR_Y` and ``p = (sin θ cos φ, sin θ sin φ, cos θ)``, ``θ`` the
+    row's polar angle and ``φ`` the column's longitude.  In ``p``'s basis
+    ``Y_l,±m(p) = Y_lm(θ, 0) · (cos mφ, sin mφ)`` (the ``m > 0`` value at
+    ``φ = 0`` carries the Legendre part), and every texel of a row has the
+    same solid angle ``Ω_r``, so
+
+        c'_l,±m = Σ_r Y_lm(θ_r, 0) Ω_r Σ_j L_rj (cos mφ_j, sin mφ_j).
+
+    Both ``d ↦ frame d`` and ``Q`` are orthogonal, and an orthogonal map
+    sends each band to itself: ``Y(M p) = D Y(p)`` with ``M = frame Qᵀ`` and
+    ``D`` block diagonal (:func:`_band_map`).  Hence
+
+        L_lm = Σ_k' D_lm,k' c'_k'.
+
+    The inner sums cost ``2 bands`` products per texel instead of a basis
+    evaluation.
+    """
+    proj, shape = env.projection, env.shape
+    _, h, w = shape
+    cols, rows = np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64)
+    u, _ = proj.pixel_to_uv(cols, np.zeros(w), shape)
+    _, v = proj.pixel_to_uv(np.zeros(h), rows, shape)
+    phi = 2 * np.pi * (u - 0.5)
+    theta = np.pi * v
+    m = np.arange(bands)[:, None]
+    ring = np.empty((h, 2 * bands, env.channels))
+    kl.ring_sums(env.faces[0], np.cos(m * phi), np.sin(m * phi), ring)
+    ring *= row_area[:, None, None]
+    y0 = sh_basis(np.stack([np.sin(theta), np.zeros(h), np.cos(theta)], axis=-1), bands)
+    lv = np.repeat(np.arange(bands), 2 * np.arange(bands) + 1)
+    k = np.arange(bands * bands)
+    mm = k - lv * lv - lv
+    legendre = y0[:, lv * lv + lv + np.abs(mm)]  # (H, bands²): Y_l|m|(θ_r, 0)
+    column = np.where(mm >= 0, 2 * np.abs(mm), 2 * np.abs(mm) + 1)
+    prime = np.einsum("rk,rkc->kc", legendre, ring[:, column])
+    return _band_map(bands, _key(env.frame @ _POLAR_Y.T)) @ prime
+
+
+def _key(m: np.ndarray) -> bytes:
+    return np.ascontiguousarray(m, np.float64).tobytes()
+
+
+@lru_cache(maxsize=16)
+def _band_map(bands: int, mkey: bytes) -> np.ndarray:
+    """``D`` with ``Y(M p) = D Y(p)`` for an orthogonal ``M``, block by block.
+
+    Each band is invariant under O(3), so ``D`` is block diagonal; each block
+    is the least-squares solution of ``Y_l(M p_i) = D_l Y_l(p_i)`` over
+    ``4 bands²`` near-uniform directions (exact up to rounding: the system is
+    consistent).
+    """
+    m = np.frombuffer(mkey, np.float64).reshape(3, 3)
+    p = _fibonacci(4 * bands * bands)
+    a, b = sh_basis(p, bands), sh_basis(p @ m.T, bands)
+    d = np.zeros((bands * bands, bands * bands))
+    for lv in range(bands):
+        s = slice(lv * lv, (lv + 1) ** 2)
+        d[s, s] = np.linalg.lstsq(a[:, s], b[:, s], rcond=None)[0].T
+    return d
 
 
 def evaluate(coeffs: np.ndarray, d: np.ndarray) -> np.ndarray:
