@@ -1,0 +1,252 @@
+"""KTX 2.0 files: writer and reader (*Khronos 2020, "KTX File Format
+Specification, Version 2.0"*).
+
+Layout written, in file order::
+
+    identifier «KTX 20»\\r\\n\\x1A\\n                              12 bytes
+    vkFormat typeSize pixelWidth pixelHeight pixelDepth=0
+    layerCount=0 faceCount levelCount supercompressionScheme    9 × u32
+    dfdByteOffset dfdByteLength kvdByteOffset kvdByteLength     4 × u32
+    sgdByteOffset=0 sgdByteLength=0                             2 × u64
+    level index: byteOffset byteLength uncompressedByteLength   levelCount × 3 × u64
+    data format descriptor (one basic block)
+    key/value data (keys sorted, each entry padded to 4; KTXwriter)
+    mip levels, smallest first, each aligned to lcm(texel size, 4)
+    (no alignment when Zstandard-supercompressed)
+
+Each level holds its faces in the order +X, −X, +Y, −Y, +Z, −Z, rows top
+first — lightprobe's in-memory cube, which is already in the Vulkan / KTX
+orientation.  The Data Format Descriptor is the one of *Khronos, "Khronos
+Data Format Specification 1.3"* for each format: one sample per channel
+(float formats: FLOAT|SIGNED, bounds ±1.0f; B10G11R11: FLOAT, bounds
+0..1.0f), and for E5B9G9R9 a mantissa and an EXPONENT sample per channel
+(mantissa bounds 0..512, i.e. 1.0 with the exponent at its bias; exponent
+bounds 15 (the bias) .. 31).  With Zstandard supercompression
+(``supercompressionScheme = 2``) every level is compressed on its own and
+``bytesPlane0`` is 0, as libktx writes it.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..errors import LightprobeError
+from .images import atomic_write
+from .pixelformats import PixelFormat, find_format
+from .texture import Texture, as_levels, decode_level, pad, read_bytes, resolve, unpack
+
+IDENTIFIER = bytes([0xAB, 0x4B, 0x54, 0x58, 0x20, 0x32, 0x30, 0xBB, 0x0D, 0x0A, 0x1A, 0x0A])
+SS_NONE, SS_ZSTD = 0, 2
+_HEADER = "<12s9I4I2Q"
+
+# Khronos Data Format constants (khr_df.h).
+_RGBSDA, _BT709, _LINEAR, _SRGB = 1, 1, 1, 2
+_Q_LINEAR, _Q_EXPONENT, _Q_SIGNED, _Q_FLOAT = 0x10, 0x20, 0x40, 0x80
+_ALPHA = 15
+_F1, _FM1 = 0x3F800000, 0xBF800000  # 1.0f and -1.0f
+
+
+def _samples(fmt: PixelFormat) -> list[tuple[int, int, int, int, int]]:
+    """(bitOffset, bitLength, channelType, lower, upper) of each DFD sample."""
+    name = fmt.name
+    if name in ("rgba16f", "rgba32f", "rg16f", "rg32f"):
+        bits = fmt.texel_bytes * 8 // fmt.channels
+        ids = (0, 1, 2, _ALPHA)[: fmt.channels]
+        q = _Q_FLOAT | _Q_SIGNED
+        return [(k * bits, bits, c | q, _FM1, _F1) for k, c in enumerate(ids)]
+    if name == "rg11b10f":
+        return [(0, 11, 0 | _Q_FLOAT, 0, _F1), (11, 11, 1 | _Q_FLOAT, 0, _F1),
+                (22, 10, 2 | _Q_FLOAT, 0, _F1)]  # fmt: skip
+    if name == "rgb9e5":
+        out = []
+        for c in range(3):
+            out += [(9 * c, 9, c, 0, 512), (27, 5, c | _Q_EXPONENT, 15, 31)]
+        return out
+    if name == "rgba8srgb":
+        return [(0, 8, 0, 0, 255), (8, 8, 1, 0, 255), (16, 8, 2, 0, 255),
+                (24, 8, _ALPHA | _Q_LINEAR, 0, 255)]  # fmt: skip
+    raise LightprobeError(f"no KTX2 data format descriptor for {name}")
+
+
+def data_format_descriptor(fmt: PixelFormat, supercompressed: bool = False) -> bytes:
+    """The DFD (``dfdTotalSize`` and one basic descriptor block) of ``fmt``."""
+    samples = _samples(fmt)
+    block = 24 + 16 * len(samples)
+    transfer = _SRGB if fmt.name == "rgba8srgb" else _LINEAR
+    words = [
+        0,  # vendorId 0 (Khronos), descriptorType 0 (basic)
+        2 | (block << 16),  # versionNumber 2 (KDF 1.3), descriptorBlockSize
+        _RGBSDA | (_BT709 << 8) | (transfer << 16),  # model, primaries, transfer, flags 0
+        0,  # texel block 1x1x1x1
+        0 if supercompressed else fmt.texel_bytes,  # bytesPlane0..3
+        0,  # bytesPlane4..7
+    ]
+    for off, bits, ctype, lower, upper in samples:
+        words += [off | ((bits - 1) << 16) | (ctype << 24), 0, lower, upper]
+    return struct.pack(f"<I{len(words)}I", 4 + 4 * len(words), *words)
+
+
+def _kvd(metadata: dict) -> bytes:
+    entries = {"KTXwriter": f"lightprobe {__version__}", **metadata}
+    out = b""
+    for key in sorted(entries, key=lambda k: k.encode()):
+        value = entries[key]
+        value = value if isinstance(value, bytes) else str(value).encode() + b"\0"
+        kv = key.encode() + b"\0" + value
+        out += struct.pack("<I", len(kv)) + kv + b"\0" * pad(len(kv), 4)
+    return out
+
+
+def write_ktx2(
+    path: str | os.PathLike,
+    levels,
+    format: str = "rgba16f",
+    *,
+    zstd: int | None = None,
+    metadata: dict | None = None,
+) -> None:
+    """Write a cube map or 2D texture with its mip chain as KTX2.
+
+    Parameters
+    ----------
+    path : str or path-like
+    levels : (F, H, W, C) ndarray or list of them
+        Level 0 first; ``F = 6`` for a cube map, 1 (or ``(H, W, C)``) for 2D.
+    format : str
+        A name in :data:`lightprobe.io.pixelformats.FORMATS`.
+    zstd : int, optional
+        Zstandard level (1–22) for supercompression; none by default.
+    metadata : dict, optional
+        Extra key/value entries (str values are stored NUL-terminated).
+
+    Examples
+    --------
+    >>> import numpy as np, tempfile, os
+    >>> cube = [np.ones((6, 4, 4, 3), np.float32), np.ones((6, 2, 2, 3), np.float32)]
+    >>> path = os.path.join(tempfile.mkdtemp(), "probe.ktx2")
+    >>> write_ktx2(path, cube, "rgba16f")
+    >>> tex = read_ktx2(path)
+    >>> tex.cube, len(tex.levels), tex.levels[1].shape
+    (True, 2, (6, 2, 2, 4))
+    """
+    fmt = resolve(format)
+    levels = as_levels(levels, str(path))
+    if zstd is not None and not 1 <= int(zstd) <= 22:
+        raise LightprobeError(f"zstd level must be between 1 and 22, got {zstd}")
+    payloads = [fmt.encode(lv, f"{path} level {k}").tobytes() for k, lv in enumerate(levels)]
+    if zstd is not None:
+        import zstandard
+
+        comp = zstandard.ZstdCompressor(level=int(zstd))
+        stored = [comp.compress(p) for p in payloads]
+    else:
+        stored = payloads
+    faces, height, width = levels[0].shape[:3]
+    n = len(levels)
+    dfd = data_format_descriptor(fmt, zstd is not None)
+    kvd = _kvd(metadata or {})
+    dfd_off = struct.calcsize(_HEADER) + 24 * n
+    kvd_off = dfd_off + len(dfd)
+    align = 1 if zstd is not None else int(np.lcm(fmt.texel_bytes, 4))
+    pos = kvd_off + len(kvd)
+    offsets = [0] * n
+    body = b""
+    for k in reversed(range(n)):  # smallest level first
+        gap = pad(pos, align)
+        body += b"\0" * gap + stored[k]
+        offsets[k] = pos + gap
+        pos = offsets[k] + len(stored[k])
+    header = struct.pack(
+        _HEADER,
+        IDENTIFIER,
+        fmt.vk,
+        fmt.type_size,
+        width,
+        height,
+        0,
+        0,
+        faces,
+        n,
+        SS_ZSTD if zstd is not None else SS_NONE,
+        dfd_off,
+        len(dfd),
+        kvd_off if kvd else 0,
+        len(kvd),
+        0,
+        0,
+    )
+    index = b"".join(
+        struct.pack("<3Q", offsets[k], len(stored[k]), len(payloads[k])) for k in range(n)
+    )
+    blob = header + index + dfd + kvd + body
+    atomic_write(path, lambda tmp: Path(tmp).write_bytes(blob))
+
+
+def _parse_kvd(data: bytes, name: str) -> dict:
+    out, pos = {}, 0
+    while pos + 4 <= len(data):
+        (size,) = unpack("<I", data, pos, name)
+        kv = data[pos + 4 : pos + 4 + size]
+        if len(kv) < size or b"\0" not in kv:
+            raise LightprobeError(f"{name}: corrupt key/value data at byte {pos}")
+        key, value = kv.split(b"\0", 1)
+        try:
+            out[key.decode()] = value[:-1].decode() if value.endswith(b"\0") else value
+        except UnicodeDecodeError:
+            out[key.decode(errors="replace")] = value
+        pos += 4 + size + pad(size, 4)
+    return out
+
+
+def read_ktx2(path: str | os.PathLike) -> Texture:
+    """Read a KTX2 cube map or 2D texture written in one of our formats."""
+    name = str(path)
+    data = read_bytes(path)
+    if data[:12] != IDENTIFIER:
+        raise LightprobeError(f"{name}: not a KTX2 file (bad identifier)")
+    (_, vk, _, width, height, depth, layers, faces, count, scheme, dfd_off, dfd_len, kvd_off,
+     kvd_len, _, _) = unpack(_HEADER, data, 0, name)  # fmt: skip
+    fmt = find_format("vk", vk)
+    if fmt is None:
+        raise LightprobeError(f"{name}: unsupported vkFormat {vk}")
+    if depth > 1 or layers > 1 or faces not in (1, 6) or width < 1 or max(height, 1) < 1:
+        raise LightprobeError(
+            f"{name}: only 2D textures and cube maps are supported "
+            f"(depth {depth}, layers {layers}, faces {faces})"
+        )
+    if scheme not in (SS_NONE, SS_ZSTD):
+        raise LightprobeError(f"{name}: unsupported supercompression scheme {scheme}")
+    height = max(height, 1)
+    count = max(count, 1)
+    if count > max(width, height).bit_length():
+        raise LightprobeError(f"{name}: {count} levels is more than a {width}x{height} chain has")
+    metadata = _parse_kvd(data[kvd_off : kvd_off + kvd_len], name) if kvd_len else {}
+    if dfd_off + dfd_len > len(data):
+        raise LightprobeError(f"{name}: truncated (data format descriptor past the end)")
+    levels = []
+    for k in range(count):
+        off, length, raw_len = unpack("<3Q", data, struct.calcsize(_HEADER) + 24 * k, name)
+        what = f"{name} level {k}"
+        if off + length > len(data):
+            raise LightprobeError(
+                f"{what}: truncated (needs bytes up to {off + length}, the file has {len(data)})"
+            )
+        chunk = data[off : off + length]
+        if scheme == SS_ZSTD:
+            import zstandard
+
+            try:
+                chunk = zstandard.ZstdDecompressor().decompress(chunk, max_output_size=raw_len)
+            except zstandard.ZstdError as e:
+                raise LightprobeError(f"{what}: corrupt Zstandard data ({e})") from None
+        shape = (faces, max(1, height >> k), max(1, width >> k))
+        levels.append(decode_level(chunk, fmt, shape, what))
+    return Texture(levels, fmt.name, metadata)
+
+
+__all__ = ["IDENTIFIER", "data_format_descriptor", "read_ktx2", "write_ktx2"]

@@ -1,0 +1,131 @@
+"""``Texture``: the mip chain a GPU container holds, and its checks.
+
+A texture is a list of levels, each ``(F, H, W, C)`` float32 with ``F = 6``
+for a cube map (faces +X, −X, +Y, −Y, +Z, −Z in the GL / Vulkan / KTX
+orientation of DESIGN.md §2) or 1 for a 2D texture.  Level ``k`` is
+``max(1, W >> k)`` wide; chains may stop early (KTX2 and DDS allow it).
+The writers in :mod:`~lightprobe.io.ktx2`, :mod:`~lightprobe.io.ktx1` and
+:mod:`~lightprobe.io.dds` take one, the readers return one.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import LightprobeError
+from .pixelformats import PixelFormat, get_format
+
+
+@dataclass(frozen=True)
+class Texture:
+    """A decoded GPU texture.
+
+    Parameters
+    ----------
+    levels : list of (F, H, W, C) ndarray
+        Mip levels, largest first.
+    format : str
+        Pixel format name (:data:`lightprobe.io.pixelformats.FORMATS`).
+    metadata : dict
+        Key/value entries of the container (str or bytes values).
+    """
+
+    levels: list[np.ndarray]
+    format: str
+    metadata: dict = field(default_factory=dict)
+
+    @property
+    def cube(self) -> bool:
+        return self.levels[0].shape[0] == 6
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """``(width, height)`` of level 0."""
+        return self.levels[0].shape[2], self.levels[0].shape[1]
+
+
+def as_levels(levels, name: str = "texture") -> list[np.ndarray]:
+    """Normalise ``levels`` to a checked list of ``(F, H, W, C)`` float32 arrays.
+
+    Accepts one array or a list; ``(H, W, C)`` arrays are 2D textures.  Refuses
+    empty chains, levels whose face count or channels differ, non-square cube
+    faces, and levels that are not the halving of the one before (a missing
+    level shows up as one).
+    """
+    if isinstance(levels, np.ndarray):
+        levels = [levels]
+    out = []
+    for k, lv in enumerate(levels):
+        a = np.asarray(lv, np.float32)
+        if a.ndim == 3:
+            a = a[None]
+        if a.ndim != 4 or a.shape[0] not in (1, 6) or min(a.shape) < 1:
+            raise LightprobeError(
+                f"{name}: level {k} must be (H, W, C) or (6, N, N, C), got shape {a.shape}"
+            )
+        out.append(a)
+    if not out:
+        raise LightprobeError(f"{name}: no mip levels to write")
+    f0, h0, w0, c0 = out[0].shape
+    if f0 == 6 and h0 != w0:
+        raise LightprobeError(f"{name}: cube faces must be square, got {w0}x{h0}")
+    for k, a in enumerate(out):
+        want = (f0, max(1, h0 >> k), max(1, w0 >> k), c0)
+        if a.shape != want:
+            raise LightprobeError(
+                f"{name}: level {k} has shape {a.shape}, expected {want} "
+                "(each level halves the one before; is a level missing?)"
+            )
+    if len(out) > max(h0, w0).bit_length():
+        raise LightprobeError(f"{name}: {len(out)} levels is more than a {w0}x{h0} chain has")
+    return out
+
+
+def decode_level(data: bytes | np.ndarray, fmt: PixelFormat, shape, what: str) -> np.ndarray:
+    """Bytes of one level (faces in order, rows top first) back to float32."""
+    f, h, w = shape
+    need = f * h * w * fmt.texel_bytes
+    raw = np.frombuffer(data, np.uint8)
+    if raw.size < need:
+        raise LightprobeError(f"{what}: truncated ({raw.size} of {need} bytes)")
+    return fmt.decode(raw[:need].reshape(f, h, w, fmt.texel_bytes))
+
+
+def resolve(fmt: str | PixelFormat) -> PixelFormat:
+    return fmt if isinstance(fmt, PixelFormat) else get_format(fmt)
+
+
+
+
+def read_bytes(path) -> bytes:
+    """The whole file, or one clear error naming it."""
+    try:
+        return Path(path).read_bytes()
+    except FileNotFoundError:
+        raise LightprobeError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise LightprobeError(f"{path}: is a directory") from None
+    except OSError as e:
+        raise LightprobeError(f"{path}: cannot read ({e.strerror})") from None
+
+
+def unpack(layout: str, data: bytes, offset: int, what: str) -> tuple:
+    """``struct.unpack_from`` that reports a truncated file instead of raising struct.error."""
+    size = struct.calcsize(layout)
+    if offset < 0 or offset + size > len(data):
+        raise LightprobeError(
+            f"{what}: truncated (needs {offset + size} bytes, the file has {len(data)})"
+        )
+    return struct.unpack_from(layout, data, offset)
+
+
+def pad(n: int, align: int) -> int:
+    """Bytes of padding after ``n`` bytes to reach a multiple of ``align``."""
+    return -n % align
+
+
+__all__ = ["Texture", "as_levels", "decode_level", "pad", "read_bytes", "resolve", "unpack"]
