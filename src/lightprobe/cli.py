@@ -532,6 +532,43 @@ def lut_cmd(out, size, samples, multiscatter, separable):
     _ERR.print(f"wrote {out} ({size}x{size}, {'multiscatter' if multiscatter else 'A, B'})")
 
 
+@cli.command("bake")
+@click.argument("inp", metavar="ENV")
+@click.argument("outdir", type=click.Path(file_okay=False))
+@click.option(
+    "--preset",
+    type=click.Choice(["gltf", "filament", "threejs", "unity", "unreal", "godot", "raw"]),
+    default="gltf",
+    show_default=True,
+    help="Engine: container, format and convention.",
+)
+@click.option("--size", default="256", show_default=True, help="Face edge of specular level 0.")
+@click.option("--levels", type=int, help="Specular levels (default: down to 8x8; Filament 1x1).")
+@click.option("--skybox-size", help="Face edge of the skybox cube (default: source's, <= 1024).")
+@click.option("--name", default="env", show_default=True, help="Base name of the files.")
+@click.option("--samples", type=int, default=256, show_default=True, help="FIS samples per texel.")
+@_common_in
+def bake_cmd(inp, outdir, preset, size, levels, skybox_size, name, samples, reading):
+    """Everything an engine needs to light with ENV (a map, or 'sky' for the built-in one)."""
+    from .bake import bake
+    from .generate import sky
+
+    env = sky(size=2048) if inp == "sky" else reading.load(inp)
+    with step(f"baking for {preset}"):
+        manifest = bake(
+            env,
+            outdir,
+            preset,
+            size=parse_size(size),
+            levels=levels,
+            skybox_size=parse_size(skybox_size),
+            name=name,
+            source=None if inp == "sky" else inp,
+            samples=samples,
+        )
+    _ERR.print(f"wrote {len(manifest['files'])} files and manifest.json to {outdir}")
+
+
 @cli.command()
 @click.option(
     "--out",

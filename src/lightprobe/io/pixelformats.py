@@ -107,11 +107,11 @@ def _words(data: np.ndarray, dtype: str, n: int) -> np.ndarray:
     )
 
 
-def _float_codec(dtype: str, channels: int, shape, limit: float | None):
+def _float_codec(name: str, dtype: str, channels: int, shape, limit: float | None):
     def encode(x: np.ndarray, what: str = "texels") -> np.ndarray:
         x = shape(np.asarray(x, np.float32))
         if limit is not None:
-            x = _clamp(x, -limit, limit, dtype, what)
+            x = _clamp(x, -limit, limit, name, what)
         elif not np.all(np.isfinite(x)):
             raise LightprobeError(f"{what}: NaN/Inf values cannot be stored")
         return _bytes(x.astype(dtype))
@@ -200,10 +200,10 @@ _GL_HALF, _GL_FLOAT, _GL_UBYTE = 0x140B, 0x1406, 0x1401
 
 
 def _make() -> dict[str, PixelFormat]:
-    h4 = _float_codec("<f2", 4, _rgba, HALF_MAX)
-    f4 = _float_codec("<f4", 4, _rgba, None)
-    h2 = _float_codec("<f2", 2, _rg, HALF_MAX)
-    f2 = _float_codec("<f4", 2, _rg, None)
+    h4 = _float_codec("rgba16f", "<f2", 4, _rgba, HALF_MAX)
+    f4 = _float_codec("rgba32f", "<f4", 4, _rgba, None)
+    h2 = _float_codec("rg16f", "<f2", 2, _rg, HALF_MAX)
+    f2 = _float_codec("rg32f", "<f4", 2, _rg, None)
     return {
         "rgba16f": PixelFormat(
             "rgba16f", 4, 8, 2, 97, 10, (0x881A, _GL_RGBA, _GL_HALF), *h4, "half float RGBA"

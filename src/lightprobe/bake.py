@@ -1,0 +1,380 @@
+"""Engine bakes: one call writes everything an engine needs to light with a map.
+
+A bake prefilters the environment (GGX, one roughness per level), projects
+it on spherical harmonics, and writes the results in the engine's frame and
+container, with ``manifest.json`` describing every file.  Presets live in
+:data:`PRESETS`; each one's README section says what to do with the files.
+
+Frames: a preset names a convention of :data:`lightprobe.frames.CONVENTIONS`;
+the cube faces are stored in that convention's cube frame (``d_ours = M
+d_engine``).  Every preset's ``M`` is a signed permutation, which maps cube
+texel centres onto texel centres, so the faces are re-ordered exactly, never
+resampled (:func:`reorient_cube`).  SH coefficients are projected in the
+engine's frame too.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from . import __version__
+from .envmap import EnvMap
+from .errors import LightprobeError
+from .frames import get_convention
+from .io.dds import write_dds
+from .io.images import atomic_write, write_image, write_text
+from .io.ktx1 import write_ktx1
+from .io.ktx2 import write_ktx2
+from .io.maps import save
+from .lighting import sh
+from .lighting.brdf_lut import dfg_lut
+from .lighting.prefilter import prefilter
+from .lighting.sh_export import basis_constants
+from .lighting.sh_export import export as sh_text
+from .projections import get_projection
+
+
+@dataclass(frozen=True)
+class Preset:
+    """What one engine loads: its convention, container, format and extras."""
+
+    name: str
+    convention: str
+    container: str  # ktx2 | ktx1 | dds | exr
+    format: str
+    schedule: str = "linear"
+    to_one: bool = False  # mip chain down to 1x1 (the engine maps roughness 1 to the last mip)
+    zstd: int | None = None
+    extras: tuple[str, ...] = field(default_factory=tuple)
+    doc: str = ""
+
+
+#: Every bake preset, by name.
+PRESETS: dict[str, Preset] = {
+    p.name: p
+    for p in (
+        Preset(
+            "gltf",
+            "gltf",
+            "ktx2",
+            "rgba16f",
+            zstd=10,
+            extras=("lut", "ext_lights_image_based"),
+            doc="KTX2 cube with its chain + EXT_lights_image_based block (RGBD PNG faces)",
+        ),
+        Preset(
+            "filament",
+            "lightprobe",
+            "ktx1",
+            "rg11b10f",
+            schedule="filament",
+            to_one=True,
+            extras=("sh_in_ktx",),
+            doc="KTX1 _ibl.ktx (SH in its 'sh' entry) and _skybox.ktx, as cmgen --deploy",
+        ),
+        Preset(
+            "threejs",
+            "threejs",
+            "ktx2",
+            "rgba16f",
+            zstd=10,
+            extras=("latlong_hdr",),
+            doc="KTX2 cubes in three.js's x-flipped cube frame, equirect .hdr, LightProbe SH",
+        ),
+        Preset(
+            "unity",
+            "unity",
+            "dds",
+            "rgba16f",
+            doc="DDS cubes (DX10 header) in Unity's left-handed frame, SH in Unity's frame",
+        ),
+        Preset(
+            "unreal",
+            "unreal",
+            "dds",
+            "rgba16f",
+            extras=("latlong_hdr",),
+            doc="DDS cubes in Unreal's Z-up left-handed frame, equirect .hdr for HDRI Backdrop",
+        ),
+        Preset(
+            "godot",
+            "lightprobe",
+            "ktx2",
+            "rgba16f",
+            extras=("latlong_exr",),
+            doc="panorama EXR for PanoramaSkyMaterial, KTX2 chain, SH",
+        ),
+        Preset(
+            "raw",
+            "lightprobe",
+            "exr",
+            "half",
+            extras=("lut", "irradiance"),
+            doc="one EXR per level (hcross), irradiance cube, LUT, SH JSON",
+        ),
+    )
+}
+
+
+def get_preset(name: str) -> Preset:
+    try:
+        return PRESETS[name.lower()]
+    except (KeyError, AttributeError):
+        raise LightprobeError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}") from None
+
+
+def reorient_cube(faces: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """Cube faces stored in the frame ``d_ours = matrix @ d_stored``, exactly.
+
+    ``matrix`` must be a signed permutation (every engine convention is), so
+    each stored texel centre is the image of one of ours: texels are moved,
+    never interpolated.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> faces = np.arange(6, dtype=np.float32).reshape(6, 1, 1, 1) * np.ones((6, 2, 2, 1))
+    >>> flip_x = np.diag([-1.0, 1, 1])
+    >>> reorient_cube(faces, flip_x)[:2, 0, 0, 0]  # +X and -X swap
+    array([1., 0.], dtype=float32)
+    """
+    m = np.asarray(matrix, np.float64)
+    if not (np.allclose(np.abs(m), np.round(np.abs(m))) and np.allclose(np.abs(m).sum(0), 1)):
+        raise LightprobeError(f"reorienting a cube exactly needs a signed permutation, got {m}")
+    if np.allclose(m, np.eye(3)):
+        return np.asarray(faces, np.float32)
+    cube = get_projection("cube")
+    shape = faces.shape[:3]
+    d, _ = cube.directions(shape)
+    f, u, v = cube.to_uv(d.reshape(-1, 3) @ m.T)
+    x, y = cube.uv_to_pixel(u, v, shape)  # texel centres at integers
+    n = shape[1]
+    xi = np.clip(np.rint(x).astype(np.int64), 0, n - 1)
+    yi = np.clip(np.rint(y).astype(np.int64), 0, n - 1)
+    return faces[f.astype(np.int64), yi, xi].reshape(faces.shape).astype(np.float32)
+
+
+def _engine_sh(env: EnvMap, matrix: np.ndarray) -> np.ndarray:
+    """Radiance SH of ``env`` over the engine's directions (``d_ours = M d``)."""
+    return sh.project(env.transform(np.asarray(matrix).T), 3)
+
+
+def rgbd(x: np.ndarray) -> np.ndarray:
+    """Babylon.js RGBD, as EXT_lights_image_based stores HDR in PNG: (..., 4) uint8.
+
+    ``D = floor(max(255 / max(rgb), 1)) / 255`` in alpha and ``(rgb D)^(1/2.2)``
+    in colour; decoding is ``rgb^2.2 / D``.  Radiance above 255 is clipped.
+    """
+    rgb = np.asarray(x, np.float64)[..., :3]
+    m = np.maximum(rgb.max(-1, keepdims=True), 1e-6)
+    d = np.clip(np.floor(np.maximum(255.0 / m, 1.0)) / 255.0, 0, 1)
+    enc = np.clip(rgb * d, 0, 1) ** (1 / 2.2)
+    return np.rint(np.concatenate([enc, d], axis=-1) * 255).astype(np.uint8)
+
+
+def _sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _write_cube(preset: Preset, path: Path, levels: list[np.ndarray], metadata=None) -> None:
+    if preset.container == "ktx2":
+        write_ktx2(path, levels, preset.format, zstd=preset.zstd, metadata=metadata)
+    elif preset.container == "ktx1":
+        write_ktx1(path, levels, preset.format, metadata=metadata)
+    elif preset.container == "dds":
+        write_dds(path, levels, preset.format)
+    else:
+        raise LightprobeError(f"preset {preset.name} writes cubes per level, not one container")
+
+
+def bake(
+    env: EnvMap,
+    outdir: str | os.PathLike,
+    preset: str = "gltf",
+    *,
+    size: int = 256,
+    levels: int | None = None,
+    skybox_size: int | None = None,
+    name: str = "env",
+    source: str | os.PathLike | None = None,
+    samples: int = 256,
+) -> dict:
+    """Write an engine's IBL files for ``env`` into ``outdir``; returns the manifest.
+
+    Parameters
+    ----------
+    env : EnvMap
+        Radiance, any projection and frame.
+    outdir : str or path-like
+        Created if missing; files are written atomically.
+    preset : str
+        A name in :data:`PRESETS`.
+    size : int
+        Face edge of the specular level 0 (roughness 0, the mirror image).
+    levels : int, optional
+        Specular levels; default down to 8² faces, or 1² for presets whose
+        engine maps roughness 1 to the last mip (Filament).
+    skybox_size : int, optional
+        Face edge of the skybox cube; default the source's resolution, at most 1024.
+    name : str
+        Base name of the files.
+    source : path, optional
+        The input file, for the manifest's hash (else the pixels are hashed).
+    samples : int
+        FIS samples per texel at level 1 (see :func:`lightprobe.lighting.prefilter.prefilter`).
+
+    Returns
+    -------
+    dict
+        The manifest, also written as ``manifest.json``.
+    """
+    p = get_preset(preset)
+    conv = get_convention(p.convention)
+    m = conv.cube_matrix
+    out = Path(outdir)
+    out.mkdir(parents=True, exist_ok=True)
+    if levels is None and p.to_one:
+        levels = int(np.log2(size)) + 1
+    maps, info = prefilter(env, size=size, levels=levels, schedule=p.schedule, samples=samples)
+    chain = [reorient_cube(mp.faces, m) for mp in maps]
+    sky_n = skybox_size or min(1 << int(np.log2(env.matched_size(get_projection("cube")))), 1024)
+    skybox = reorient_cube(env.to("cube", sky_n).faces, m)
+    coeffs = _engine_sh(env, m)
+    window = sh.window(3, "auto", coeffs)
+    files: list[dict] = []
+
+    def record(path: Path, role: str, **extra) -> None:
+        files.append({"file": path.name, "role": role, **extra, "sha256": _sha256_file(path)})
+
+    ext = {"ktx2": ".ktx2", "ktx1": ".ktx", "dds": ".dds"}.get(p.container)
+    if ext:
+        spec = out / (f"{name}_ibl{ext}" if p.name == "filament" else f"{name}_specular{ext}")
+        meta = None
+        if "sh_in_ktx" in p.extras:
+            meta = {"sh": _filament_sh(coeffs, window)}
+        _write_cube(p, spec, chain, meta)
+        record(spec, "specular", format=p.format, levels=info)
+        sky = out / f"{name}_skybox{ext}"
+        _write_cube(p, sky, [skybox])
+        record(sky, "skybox", format=p.format, size=sky_n)
+    else:
+        for lv, i in zip(chain, info, strict=True):
+            path = out / f"{name}_specular_{i['level']:02d}.exr"
+            save(EnvMap(lv, get_projection("cube")), path, layout="hcross", dtype="half")
+            record(path, "specular", level=i["level"], size=i["size"], roughness=i["roughness"])
+        path = out / f"{name}_skybox.exr"
+        save(EnvMap(skybox, get_projection("cube")), path, layout="hcross", dtype="half")
+        record(path, "skybox", size=sky_n)
+    sh_path = out / f"{name}_sh.json"
+    write_text(sh_path, sh_text(coeffs, "json", window=window, units="E/pi"))
+    record(sh_path, "sh", units="E/pi", window="auto")
+    if "latlong_hdr" in p.extras or "latlong_exr" in p.extras:
+        suffix = ".hdr" if "latlong_hdr" in p.extras else ".exr"
+        path = out / f"{name}_latlong{suffix}"
+        save(env.to("latlong", min(env.matched_size(get_projection("latlong")), 8192)), path,
+             convention=p.convention)  # fmt: skip
+        record(path, "latlong")
+    if "lut" in p.extras:
+        lut = dfg_lut(128)
+        path = out / ("brdf_lut.ktx2" if p.container == "ktx2" else "brdf_lut.exr")
+        if p.container == "ktx2":
+            write_ktx2(path, lut, "rg16f")
+        else:
+            write_image(path, np.concatenate([lut, np.zeros_like(lut[..., :1])], -1), dtype="half")
+        record(path, "brdf_lut", size=128, layout="rows roughness, columns n.v; (A, B)")
+    if "irradiance" in p.extras:
+        cube = get_projection("cube")
+        normals, _ = cube.directions(cube.shape(32))
+        irr = sh.evaluate(sh.irradiance_coefficients(coeffs, window), normals) / np.pi
+        path = out / f"{name}_irradiance.exr"
+        save(EnvMap(np.maximum(irr, 0).astype(np.float32), cube), path, layout="hcross",
+             dtype="half")  # fmt: skip
+        record(path, "irradiance", units="E/pi", size=32)
+    if "ext_lights_image_based" in p.extras:
+        block, pngs = _ext_lights(out, name, chain, info, coeffs, window)
+        for png in pngs:
+            files.append({"file": png, "role": "gltf_face", "sha256": _sha256_file(out / png)})
+        record(block, "gltf_extension")
+    manifest = {
+        "lightprobe": __version__,
+        "preset": p.name,
+        "description": p.doc,
+        "convention": p.convention,
+        "cube_frame": np.asarray(m).tolist(),
+        "container": p.container,
+        "format": p.format,
+        "roughness_schedule": p.schedule,
+        "units": "linear radiance, as the source (SH irradiance in E/pi)",
+        "source": {
+            "file": str(source) if source else None,
+            "sha256": _sha256_file(Path(source))
+            if source and Path(source).is_file()
+            else hashlib.sha256(np.ascontiguousarray(env.faces).tobytes()).hexdigest(),
+        },
+        "files": files,
+    }
+    write_text(out / "manifest.json", json.dumps(manifest, indent=2))
+    return manifest
+
+
+def _filament_sh(coeffs: np.ndarray, window: np.ndarray) -> str:
+    """Filament's ``sh`` entry: nine ``r g b`` lines, pre-scaled so that
+    ``Σ sh_k poly_k(n)`` is ``E/π`` (cmgen's default, IndirectLight::irradiance)."""
+    pre = sh.irradiance_coefficients(coeffs, window)[:9, :3] / np.pi
+    pre = pre * basis_constants()[:, None]
+    return "".join(" ".join(f"{v:.9g}" for v in row) + "\n" for row in pre)
+
+
+def _ext_lights(out: Path, name: str, chain, info, coeffs, window) -> tuple[Path, list[str]]:
+    """EXT_lights_image_based: per-face RGBD PNGs (mirrored left-right, as the
+    extension asks) and the JSON block that references them."""
+    faces_dir = out / f"{name}_faces"
+    faces_dir.mkdir(exist_ok=True)
+    images, spec = [], []
+    for lv, i in zip(chain, info, strict=True):
+        row = []
+        for f, tag in enumerate(("px", "nx", "py", "ny", "pz", "nz")):
+            fname = f"{faces_dir.name}/specular_{i['level']:02d}_{tag}.png"
+            px = rgbd(lv[f][:, ::-1])
+            atomic_write(
+                out / fname, lambda tmp, px=px: Image.fromarray(px, "RGBA").save(tmp, "PNG")
+            )
+            row.append(len(images))
+            images.append({"uri": fname, "mimeType": "image/png"})
+        spec.append(row)
+    irr = sh.irradiance_coefficients(coeffs, window)[:9, :3]
+    block = {
+        "images": images,
+        "extensions": {
+            "EXT_lights_image_based": {
+                "lights": [
+                    {
+                        "name": name,
+                        "intensity": 1.0,
+                        "rotation": [0.0, 0.0, 0.0, 1.0],
+                        "irradianceCoefficients": irr.tolist(),
+                        "specularImageSize": int(chain[0].shape[1]),
+                        "specularImages": spec,
+                    }
+                ]
+            }
+        },
+        "scenes": [{"extensions": {"EXT_lights_image_based": {"light": 0}}}],
+    }
+    path = out / f"{name}_EXT_lights_image_based.json"
+    write_text(path, json.dumps(block, indent=2))
+    return path, [im["uri"] for im in images]
+
+
+__all__ = ["PRESETS", "Preset", "bake", "get_preset", "reorient_cube"]
