@@ -190,3 +190,23 @@ def test_cli_bake_happy_path_and_bad_input(tmp_path):
     assert main(["bake", str(tmp_path / "missing.exr"), str(tmp_path / "p")]) == 1
     assert not (tmp_path / "p").exists()
     assert main(["bake", str(src), str(tmp_path / "q"), "--preset", "nope"]) == 2
+
+
+def test_raw_mip_mapped_cube_exr_holds_every_level(bakes):
+    OpenEXR = pytest.importorskip("OpenEXR")
+    import OpenImageIO as oiio
+
+    from lightprobe.io.maps import _swap_openexr
+
+    out, manifest = bakes["raw"]
+    path = out / "env_specular_mips.exr"
+    with OpenEXR.File(str(path)) as f:  # an independent reader of the header
+        assert str(f.header()["envmap"]).endswith("CUBE")
+        assert "MIPMAP_LEVELS" in str(f.header()["tiles"])
+    levels = next(f["levels"] for f in manifest["files"] if f["file"] == path.name)
+    assert len(levels) == 2  # 16 and 8: the default chain stops at 8x8
+    for k in range(len(levels)):
+        level = lp.load(out / f"env_specular_{k:02d}.exr", "cube").faces
+        px = oiio.ImageBuf(str(path), 0, k).get_pixels(oiio.FLOAT)
+        n = level.shape[1]
+        assert np.array_equal(_swap_openexr(px.reshape(6, n, n, -1)), level), k

@@ -32,7 +32,7 @@ from .io.dds import write_dds
 from .io.images import atomic_write, write_image, write_text
 from .io.ktx1 import write_ktx1
 from .io.ktx2 import write_ktx2
-from .io.maps import save
+from .io.maps import save, save_cube_mips
 from .lighting import sh
 from .lighting.brdf_lut import dfg_lut
 from .lighting.prefilter import prefilter
@@ -117,7 +117,8 @@ PRESETS: dict[str, Preset] = {
             "exr",
             "half",
             extras=("lut", "irradiance"),
-            doc="one EXR per level (hcross), irradiance cube, LUT, SH JSON",
+            doc="one EXR per level (hcross), all levels in one mip-mapped OpenEXR cube, "
+            "irradiance cube, LUT, SH JSON",
         ),
     )
 }
@@ -273,6 +274,9 @@ def bake(
             path = out / f"{name}_specular_{i['level']:02d}.exr"
             save(EnvMap(lv, get_projection("cube")), path, layout="hcross", dtype="half")
             record(path, "specular", level=i["level"], size=i["size"], roughness=i["roughness"])
+        path = out / f"{name}_specular_mips.exr"
+        save_cube_mips(chain, path)
+        record(path, "specular", levels=info, layout="OpenEXR envmap cube, mip-mapped")
         path = out / f"{name}_skybox.exr"
         save(EnvMap(skybox, get_projection("cube")), path, layout="hcross", dtype="half")
         record(path, "skybox", size=sky_n)

@@ -217,6 +217,7 @@ def write_image(
     tonemap: str = "aces",
     dtype: str | None = None,
     attributes: dict | None = None,
+    mips: list[np.ndarray] | None = None,
 ) -> None:
     """Write pixels to an image file, atomically.
 
@@ -246,6 +247,9 @@ def write_image(
         Metadata.  ``'envmap'`` ('latlong', 'cube' or None) becomes OpenEXR's
         envmap attribute; other str/int/float values are stored under their
         name where the format allows.
+    mips : list of (h, W/2^k, C) ndarray, optional
+        .exr only: further MIP levels, written as a tiled, mip-mapped file
+        (the OpenEXR ``envmap`` cube map with mips, for instance).
 
     Raises
     ------
@@ -302,7 +306,16 @@ def write_image(
         spec.attribute("tiff:write_exif", 0)
     for key, value in (attributes or {}).items():
         _set_attribute(spec, key, value, name)
-    _write_atomic(p, name, data, spec)
+    levels = [data]
+    if mips:
+        if ext != ".exr":
+            raise LightprobeError(f"{name}: only .exr files store MIP levels")
+        levels += [np.ascontiguousarray(m, np.float32) for m in mips]
+        if dtype == "half":
+            levels[1:] = [_clamp_half(m, name) for m in levels[1:]]
+        spec.attribute("openexr:levelmode", 1)
+        spec.tile_width = spec.tile_height = 64  # one tile size on every level, as OpenEXR needs
+    atomic_write(p, lambda tmp: _write_file(tmp, levels, spec, name), name)
 
 
 def _encode_ldr(pixels: np.ndarray, dtype: str, exposure: float, method: str) -> np.ndarray:
@@ -352,10 +365,6 @@ def _set_attribute(spec: oiio.ImageSpec, key: str, value: object, name: str) -> 
         )
 
 
-def _write_atomic(p: Path, name: str, data: np.ndarray, spec: oiio.ImageSpec) -> None:
-    atomic_write(p, lambda tmp: _write_file(tmp, data, spec, name), name)
-
-
 def atomic_write(path: str | os.PathLike, writer, name: str | None = None) -> None:
     """Call ``writer(tmp)`` on a temporary file beside ``path``, then rename it.
 
@@ -390,15 +399,20 @@ def write_text(path: str | os.PathLike, text: str) -> None:
     atomic_write(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
 
 
-def _write_file(tmp: Path, data: np.ndarray, spec: oiio.ImageSpec, name: str) -> None:
-    """Write ``data`` to ``tmp`` completely or raise."""
+def _write_file(tmp: Path, levels: list[np.ndarray], spec: oiio.ImageSpec, name: str) -> None:
+    """Write ``levels`` (one image, or a MIP chain) to ``tmp`` completely or raise."""
     if tmp.suffix.lower() == ".pfm":
-        _write_pfm(tmp, data)
+        _write_pfm(tmp, levels[0])
         return
     out = oiio.ImageOutput.create(str(tmp))
     if out is None:
         raise LightprobeError(f"{name}: cannot write ({_oiio_message(oiio.geterror())})")
-    ok = out.open(str(tmp), spec) and out.write_image(data)
+    ok = out.open(str(tmp), spec) and out.write_image(levels[0])
+    for level in levels[1:]:
+        sub = oiio.ImageSpec(spec)
+        sub.width, sub.height = level.shape[1], level.shape[0]
+        sub.full_width, sub.full_height = sub.width, sub.height
+        ok = ok and out.open(str(tmp), sub, "AppendMIPLevel") and out.write_image(level)
     ok = out.close() and ok
     if not ok or out.has_error:
         raise LightprobeError(f"{name}: writing failed ({_oiio_message(out.geterror())})")

@@ -204,6 +204,35 @@ def save(
     return [Path(path)]
 
 
+def save_cube_mips(levels: list[np.ndarray], path: str | os.PathLike, dtype: str = "half") -> Path:
+    """A cube map and its MIP chain as one OpenEXR file (``envmap`` = cube).
+
+    Each level is our ``(6, n, n, C)`` faces, stored as OpenEXR stores cube
+    maps (faces stacked +X, −X, +Y, −Y, +Z, −Z top to bottom, in its own
+    orientation: ``OPENEXR_CUBE_FACES``), tiled and mip-mapped, so
+    ``load(path)`` reads level 0 back as our faces and OpenImageIO's texture
+    system can use the chain directly.  OpenEXR requires every level down to
+    1x1: levels below the ones given are 2x2 box averages of the last.
+    """
+    stacks = [_swap_openexr(np.asarray(lv, np.float32)) for lv in levels]
+    images = [st.reshape(-1, *st.shape[2:]) for st in stacks]
+    while max(images[-1].shape[:2]) > 1:  # OpenEXR needs the chain down to 1x1
+        images.append(_box_half(images[-1]))
+    write_image(path, images[0], dtype=dtype, attributes={"envmap": "cube"}, mips=images[1:])
+    return Path(path)
+
+
+def _box_half(img: np.ndarray) -> np.ndarray:
+    """The next OpenEXR MIP level (sizes rounded down): 2x2 box averages; a
+    single row or column is averaged along the other axis only.  Only the
+    levels below the chain a caller gives are made this way."""
+    h, w = img.shape[:2]
+    h2, w2 = max(h // 2, 1), max(w // 2, 1)
+    sy, sx = (2 if h > 1 else 1), (2 if w > 1 else 1)
+    x = img[: h2 * sy, : w2 * sx]
+    return x.reshape(h2, sy, w2, sx, -1).mean(axis=(1, 3)).astype(np.float32)
+
+
 def _write_faces(env: EnvMap, paths: list[Path], **options) -> list[Path]:
     """Six files, all or none: each is written under a temporary name first."""
     tmps = [p.with_name(f".{p.stem}.part{p.suffix}") for p in paths]
@@ -221,4 +250,4 @@ def _write_faces(env: EnvMap, paths: list[Path], **options) -> list[Path]:
     return paths
 
 
-__all__ = ["load", "save"]
+__all__ = ["load", "save", "save_cube_mips"]
