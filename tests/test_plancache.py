@@ -16,9 +16,9 @@ def test_plan_round_trips_through_the_disk_cache(tmp_path, monkeypatch):
     resample._plan.cache_clear()
     monkeypatch.setattr(resample, "_build_plan", None)  # a rebuild would fail
     loaded = resample.plan(*args)
-    for a in ("starts", "base", "stride", "fx", "fy", "area", "col"):
+    for a in resample._PLAN_ARRAYS:
         np.testing.assert_array_equal(getattr(loaded, a), getattr(built, a))
-    assert (loaded.levels, loaded.full) == (built.levels, built.full)
+    assert loaded.full == built.full
     data = np.random.default_rng(0).random((1, 32, 64, 3), np.float32)
     resample._plan.cache_clear()
     out = resample.resample(data, *args[:1], args[2], args[3])
@@ -32,9 +32,9 @@ def test_cache_off_and_trim(tmp_path, monkeypatch):
     plancache.store("x", {}, {})  # no error, nothing written
     monkeypatch.setenv("LIGHTPROBE_CACHE", str(tmp_path))
     monkeypatch.setenv("LIGHTPROBE_CACHE_MAX", "1")
-    arrays = {a: np.zeros(10) for a in ("starts", "base", "stride", "fx", "fy", "area", "col")}
-    plancache.store("a", arrays, {"levels": 1, "full": True})
-    plancache.store("b", arrays, {"levels": 1, "full": True})
+    arrays = {a: np.zeros(10) for a in resample._PLAN_ARRAYS}
+    plancache.store("a", arrays, {"full": True})
+    plancache.store("b", arrays, {"full": True})
     # over the size limit: the least recently used ones go
     assert len([p for p in tmp_path.iterdir() if not p.name.startswith(".")]) <= 1
-    assert plancache.load("missing") is None
+    assert plancache.load("missing", resample._PLAN_ARRAYS) is None

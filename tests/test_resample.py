@@ -311,23 +311,15 @@ def test_round_trip_error(round_trip):
     assert rel[:, [0, 1, -2, -1]].mean() <= 3 * rel.mean()  # the u = 0 / 1 wrap
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="lat-long poles in lat-long -> cube: the +-Y face-centre texels need all columns "
-    "of the top rows, more samples than the budget, so they read a pyramid level that also "
-    "averages rows: round-trip error at the pole rows 2.2e-4, ~7x the mean 3.3e-5",
-)
 def test_round_trip_poles(round_trip):
+    """The lat-long pole rows come back as well as the rest (no coarse level there)."""
     rel, _ = round_trip
     assert rel[[0, 1, -2, -1]].mean() <= 3 * rel.mean()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="lat-long -> cube at matched size: the texels at the +Y/-Y face centres have "
-    "~2.3e-4 error for L = 1 + 0.3x (4.5e-6 elsewhere): the sample budget runs out there",
-)
 def test_latlong_to_cube_pole_texels():
+    """The +-Y face centres, which gather every column of the top rows, are as exact
+    as the rest of the cube."""
     fn = lambda d: 1 + 0.3 * d[..., 0]  # noqa: E731
     env = EnvMap.from_function(fn, LatLong(), 1024, supersample=4)
     out = env.to(Cube(), 256).faces[..., 0]

@@ -23,8 +23,7 @@ import numpy as np
 
 #: Plans with fewer output texels than this are not written to disk.
 MIN_TEXELS = 1 << 18
-_ARRAYS = ("starts", "base", "stride", "fx", "fy", "area", "col")
-_FORMAT = 1
+_FORMAT = 2
 
 
 def cache_dir() -> Path | None:
@@ -57,15 +56,15 @@ def key(*parts) -> str:
     return hashlib.sha1(repr((_FORMAT, _CODE, *parts)).encode()).hexdigest()
 
 
-def load(name: str) -> dict | None:
-    """The cached plan's arrays and scalars, memory-mapped, or None."""
+def load(name: str, names: tuple[str, ...]) -> dict | None:
+    """The cached plan's arrays ``names`` and its scalars, memory-mapped, or None."""
     root = cache_dir()
     folder = root / name if root else None
     if folder is None or not (folder / "meta.json").exists():
         return None
     try:
         meta = json.loads((folder / "meta.json").read_text())
-        arrays = {a: np.load(folder / f"{a}.npy", mmap_mode="r") for a in _ARRAYS}
+        arrays = {a: np.load(folder / f"{a}.npy", mmap_mode="r") for a in names}
     except (OSError, ValueError):
         return None
     os.utime(folder)  # least recently used first out
@@ -80,8 +79,8 @@ def store(name: str, arrays: dict, meta: dict) -> None:
     try:
         root.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=".tmp-", dir=root))
-        for a in _ARRAYS:
-            np.save(tmp / f"{a}.npy", np.ascontiguousarray(arrays[a]))
+        for a, v in arrays.items():
+            np.save(tmp / f"{a}.npy", np.ascontiguousarray(v))
         (tmp / "meta.json").write_text(json.dumps(meta))
         try:
             os.replace(tmp, root / name)

@@ -24,19 +24,27 @@ where the projection continues, so a bilinear tap never needs to know about
 faces, wrap-around or poles.  Texels with no continuation (outside a mirror
 ball) have weight 0 and drop out of the bilinear sum.
 
-Energy.  The taps define a linear operator ``W`` whose rows sum to 1, so a
-constant map stays constant, but whose columns need not deliver exactly each
-source texel's ``Ω_j``: that cancels over smooth content (~1e-5 of ∫ L dω)
-but not for a sun one texel wide (a few %).  So texels brighter than
-``_SPIKE`` times the mean send their excess through ``W diag(Ω / c)``, the
-column-normalised operator, which delivers their energy exactly and keeps it
-where it was (:func:`_column_weights`); one factor per channel removes the
-small remainder, so ∫ L dω of the result equals the source's.
+The plan.  Taps, levels and seam fills are linear, so each output texel is a
+weighted sum of level-0 source texels: the plan expands every texel's taps
+through the pyramid and the seams into that sum (a sparse operator ``W`` of
+distinct source texels, float32 weights, :func:`kernels.plan.operator_rows`).
+Applying it reads the source directly, with no pyramid built, and its cost is
+the number of distinct texels, not of samples: the thin footprints near a
+lat-long pole get all the samples they need (``_NMAX``) at level 0.
 
-The mapping (taps, levels, fractions, column weights) depends only on the
-two projections, their sizes and the rotation, so it is built once by the
-kernels in :mod:`lightprobe.kernels.plan` and cached; applying it to pixels
-is one more kernel.
+Energy.  The rows of ``W`` sum to 1, so a constant map stays constant, but its
+columns, ``c_j = Σ_i Ω_i W_ij``, need not deliver exactly each source texel's
+``Ω_j``: that cancels over smooth content (~1e-5 of ∫ L dω) but not for a sun
+one texel wide (a few %).  So texels brighter than ``_SPIKE`` times the mean
+send their excess through ``W diag(Ω / c)``, the column-normalised operator,
+which delivers their energy exactly and keeps it where it was: that is ``W``
+applied to ``L + δ`` with ``δ_j = excess_j (Ω_j / c_j - 1)`` on those few
+texels.  One factor per channel removes the small remainder, so ∫ L dω of the
+result equals the source's; both totals, ``Σ Ω_j L_j`` and ``Σ c_j (L + δ)_j``,
+come from one pass over the source before ``W`` is applied.
+
+The plan depends only on the two projections, their sizes and the rotation, so
+it is built once and cached, in memory and on disk (:mod:`lightprobe.plancache`).
 """
 
 from __future__ import annotations
@@ -55,8 +63,9 @@ from .projections import Projection
 #: coarser pyramid level is used.
 KMAX = 8
 #: Most samples per output texel; long thin footprints (a lat-long pole seen
-#: from a cube face) get up to this many along their long axis.
-_NMAX = 16384
+#: from a cube face) get up to this many along their long axis.  Samples cost
+#: only plan time: the plan keeps each texel's distinct source texels.
+_NMAX = 65536
 #: A footprint up to ``1 + _SLACK`` texels long still takes one bilinear tap
 #: per axis: the tap's tent spans two texels, so nothing is skipped.
 _SLACK = 0.25
@@ -79,17 +88,18 @@ class SourceLayout:
 
 @dataclass(frozen=True, eq=False)
 class Plan:
-    """Taps of a conversion: output texel ``t`` averages ``starts[t]:starts[t+1]``."""
+    """A conversion as a sparse operator ``W`` over level-0 source texels.
 
-    starts: np.ndarray
-    base: np.ndarray
-    stride: np.ndarray
-    fx: np.ndarray
-    fy: np.ndarray
-    levels: int  # pyramid levels the taps read (1 = level 0 only)
-    area: np.ndarray  # (T,) float32 solid angle of each output texel
+    Output texel ``t`` is ``Σ_k w[k] L[idx[k]]`` over ``ptr[t] <= k < ptr[t+1]``,
+    ``idx`` flat ``(f * H + y) * W + x`` source indices, sorted within a row.
+    """
+
+    ptr: np.ndarray  # (T + 1,) int64
+    idx: np.ndarray  # (E,) int32
+    w: np.ndarray  # (E,) float32
+    src_area: np.ndarray  # (N,) float32 solid angle Ω_j of each source texel
+    colw: np.ndarray  # (N,) float32 c_j = Σ_i Ω_i W_ij: the energy W delivers of texel j
     full: bool  # both projections cover the whole sphere (solid angles sum to 4π)
-    col: np.ndarray  # (F, H, W) float32 share of each source texel's energy delivered
 
 
 def level_shapes(shape: tuple[int, int, int], levels: int) -> tuple[tuple[int, int, int], ...]:
@@ -205,26 +215,24 @@ def _level_tables(src_shape):
     return lw, lh, offsets
 
 
+_PLAN_ARRAYS = ("ptr", "idx", "w", "src_area", "colw")
+
+
 @lru_cache(maxsize=8)
 def _plan(src, src_shape, dst, dst_shape, mkey, kmax) -> Plan:
-    name = plancache.key(src, src_shape, dst, dst_shape, mkey, kmax, _NMAX, _SLACK, _SPIKE)
-    cached = plancache.load(name)
+    name = plancache.key(src, src_shape, dst, dst_shape, mkey, kmax, _NMAX, _SLACK)
+    cached = plancache.load(name, _PLAN_ARRAYS)
     if cached is not None:
-        return Plan(
-            *(cached[a] for a in ("starts", "base", "stride", "fx", "fy")),
-            cached["levels"],
-            cached["area"],
-            cached["full"],
-            cached["col"],
-        )
+        return Plan(*(cached[a] for a in _PLAN_ARRAYS), cached["full"])
     p = _build_plan(src, src_shape, dst, dst_shape, mkey, kmax)
-    if p.area.size >= plancache.MIN_TEXELS:
-        arrays = {a: getattr(p, a) for a in ("starts", "base", "stride", "fx", "fy", "area", "col")}
-        plancache.store(name, arrays, {"levels": p.levels, "full": p.full})
+    if p.ptr.size - 1 >= plancache.MIN_TEXELS:
+        plancache.store(name, {a: getattr(p, a) for a in _PLAN_ARRAYS}, {"full": p.full})
     return p
 
 
 def _build_plan(src, src_shape, dst, dst_shape, mkey, kmax) -> Plan:
+    """Footprints and sample grids per output texel, then each texel's taps
+    expanded through the pyramid and the seams into level-0 source texels."""
     m = np.frombuffer(mkey, np.float64).reshape(3, 3).copy()
     n_tex = int(np.prod(dst_shape))
     nlev = max_levels(src_shape)
@@ -235,52 +243,21 @@ def _build_plan(src, src_shape, dst, dst_shape, mkey, kmax) -> Plan:
     kp.sample_counts(
         sg, dg, m, dst_area, 4, float(kmax), float(_NMAX), _SLACK, nlev, lev, nx, ny, cnt
     )
-    starts = np.concatenate([[0], np.cumsum(cnt)]).astype(np.int64)
-    n = int(starts[-1])
-    base, pitch = np.empty(n, np.int64), np.empty(n, np.int32)
-    fx, fy = np.empty(n, np.float32), np.empty(n, np.float32)
-    kp.fill_taps(sg, dg, m, starts, lev, nx, ny, lw, lh, offsets, base, pitch, fx, fy)
     levels = int(lev[cnt > 0].max(initial=0)) + 1
-    full = all(
-        abs(float(np.sum(pr.solid_angles(sh))) - 4 * np.pi) < 1e-6
-        for pr, sh in ((src, src_shape), (dst, dst_shape))
-    )
-    taps = (starts, base, pitch, fx, fy)
-    col = _column_weights(src, src_shape, taps, levels, dst_area)
-    return Plan(*taps, levels, dst_area.astype(np.float32), full, col)
-
-
-def _column_weights(src, src_shape, taps, levels, dst_area):
-    """``c_j / Ω_j``: how much of each source texel's ``∫ L dω`` the plan delivers.
-
-    The taps define a linear operator ``W`` from source texels ``j`` to output
-    texels ``i`` whose rows sum to 1, so a constant map stays constant; its
-    columns, ``c_j = Σ_i Ω_i W_ij``, need not equal ``Ω_j``: a texel the
-    sample grid passes near more or less often than average gains or loses
-    energy.  Over smooth content those errors cancel (~1e-5 of ∫ L dω); on a
-    sun one texel wide they do not (a few %).  ``Wᵀ`` is applied through the
-    pyramid with the adjoint kernels; the result depends only on geometry.
-    """
     lay = source_layout(src, src_shape, levels)
-    area0 = src.solid_angles(src_shape)
-    col = _adjoint(lay, src_shape, taps, dst_area)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where((area0 > 0) & (col > 0), col / area0, 1.0).astype(np.float32)
-
-
-def _adjoint(lay, src_shape, taps, g):
-    """``Wᵀ g``: the weight each source texel sends to the outputs, ``(F, H, W)``."""
-    acc = np.zeros(lay.total, np.float64)
-    kr.apply_plan_adjoint(lay.weight, *taps, np.asarray(g, np.float64), acc)
-    for lv in range(len(lay.shapes) - 1, 0, -1):
-        kr.fill_adjoint(acc, *lay.fills[lv])
-        (f, sh, sw), (_, dh, dw) = lay.shapes[lv - 1], lay.shapes[lv]
-        kr.downsample_adjoint(
-            acc, lay.area, int(lay.offsets[lv - 1]), sh, sw, int(lay.offsets[lv]), dh, dw, f
-        )
-    kr.fill_adjoint(acc, *lay.fills[0])
-    f, h, w = src_shape
-    return acc[: lay.offsets[1]].reshape(f, h + 2, w + 2)[:, 1:-1, 1:-1]
+    redirect = np.arange(lay.total, dtype=np.int64)
+    for dst_i, src_i in lay.fills:
+        redirect[dst_i] = src_i
+    ptr = np.zeros(n_tex + 1, np.int64)
+    args = (sg, dg, m, lev, nx, ny, cnt, lw, lh, offsets, redirect, lay.weight, lay.area)
+    kp.operator_rows(*args, ptr, np.empty(0, np.int32), np.empty(0, np.float32), False)
+    np.cumsum(ptr, out=ptr)
+    idx, w = np.empty(int(ptr[-1]), np.int32), np.empty(int(ptr[-1]), np.float32)
+    kp.operator_rows(*args, ptr, idx, w, True)
+    src_area = np.ascontiguousarray(src.solid_angles(src_shape).ravel())
+    full = all(abs(float(np.sum(a)) - 4 * np.pi) < 1e-6 for a in (src_area, dst_area))
+    colw = kr.column_sums(ptr, idx, w, dst_area, src_area.size)
+    return Plan(ptr, idx, w, src_area.astype(np.float32), colw.astype(np.float32), full)
 
 
 def resample(
@@ -297,70 +274,36 @@ def resample(
     ``matrix`` maps an output direction to the source direction it shows.
     With ``preserve_energy`` (and both projections covering the sphere):
     texels brighter than ``_SPIKE`` times the map's mean ``|L|`` carry their
-    excess through the column-normalised operator (see
-    :func:`_column_weights`), so a sun keeps exactly its energy and stays
-    where it was; the small remainder over the rest (~1e-5) is removed by one
-    factor per channel, so the total is exact.
+    excess through the column-normalised operator (see the module notes), so
+    a sun keeps exactly its energy and stays where it was; the small
+    remainder over the rest (~1e-5) is removed by one factor per channel, so
+    the total is exact.
     """
     data = np.ascontiguousarray(data, np.float32)
     src_shape = data.shape[:3]
     c_n = data.shape[3]
     p = plan(src, src_shape, dst, dst_shape, matrix, kmax)
-    lay = source_layout(src, src_shape, p.levels)
-    area0 = src.solid_angles(src_shape).ravel()
-    e_in, e_abs, peak = kr.channel_stats(data.reshape(-1, c_n), area0, area0.size)
-    # Bright texels (a sun) carry their excess through the column-normalised
-    # operator, which delivers exactly their energy; the rest goes through W,
-    # which keeps constants constant.
-    limit = (_SPIKE * e_abs / (4 * np.pi)).astype(np.float32)
-    split = preserve_energy and p.full and bool(np.any(peak > limit))
-    values = build_pyramid(data, src, p.levels, limit if split else None)
-    out = np.empty((p.starts.size - 1, c_n), np.float32)
-    kr.apply_plan(values, lay.weight, p.starts, p.base, p.stride, p.fx, p.fy, out, lay.all_valid)
-    if split:
-        _add_spikes(*kr.spikes(data, limit), p, lay, out)
+    flat = data.reshape(-1, c_n)
+    spk, delta = np.empty(0, np.int64), np.empty((0, c_n), np.float32)
+    scale = np.ones(c_n, np.float32)
     if preserve_energy and p.full:
+        stats = kr.source_stats(flat.ravel(), p.src_area, p.colw, src_shape[2], c_n)
+        e_in, e_abs, e_w = stats[:, :3].sum(axis=0)
+        limit = (_SPIKE * e_abs / (4 * np.pi)).astype(np.float32)
+        rows = np.nonzero(np.any(stats[:, 3] > limit, axis=1))[0]
+        if rows.size:
+            # A bright texel's excess goes through W diag(Ω / c): exactly its energy.
+            spk, excess = kr.spikes(flat, src_shape[2], rows, limit)
+            a, c = p.src_area[spk].astype(np.float64), p.colw[spk].astype(np.float64)
+            gain = np.where(c > 0, a / np.where(c > 0, c, 1.0) - 1.0, 0.0)
+            delta = (excess * gain[:, None]).astype(np.float32)
+            e_w = e_w + (c[:, None] * delta).sum(axis=0)
         # What W leaves over smooth content (~1e-5) goes by one factor per channel.
-        e_out = kr.channel_stats(out, p.area, out.shape[0])[0]
-        ok = (e_in > 0) & (e_out > 0)
-        out *= np.where(ok, e_in / np.where(ok, e_out, 1.0), 1.0).astype(np.float32)
+        ok = (e_in > 0) & (e_w > 0)
+        scale = np.where(ok, e_in / np.where(ok, e_w, 1.0), 1.0).astype(np.float32)
+    out = np.empty((p.ptr.size - 1, c_n), np.float32)
+    kr.apply_operator(p.ptr, p.idx, p.w, flat, spk, delta, scale, out)
     return out.reshape(*dst_shape, c_n)
-
-
-def _add_spikes(idx, excess, p, lay, out):
-    """Add the column-normalised operator's image of the (few) bright texels.
-
-    ``idx`` are flat level-0 texel indices and ``excess`` what they carry above
-    the limit.  Only they and their pyramid ancestors are non-zero, so that
-    pyramid is built sparsely, and only the output texels whose taps reach
-    it are evaluated.
-    """
-    (_, h, w), off = lay.shapes[0], lay.offsets
-    ff, yy, xx = idx // (h * w), (idx // w) % h, idx % w
-    values = np.zeros((lay.total, excess.shape[1]), np.float32)
-    mask = np.zeros(lay.total, np.bool_)
-    here = (ff * (h + 2) + yy + 1) * (w + 2) + xx + 1
-    values[here] = excess / p.col.ravel()[idx, None]
-    for lv in range(len(lay.shapes)):
-        if lv:
-            (_, h, w) = lay.shapes[lv]
-            a = lay.area[off[lv - 1] + here].astype(np.float64)
-            yy, xx = yy // 2, xx // 2
-            parent = (ff * (h + 2) + yy + 1) * (w + 2) + xx + 1
-            uniq, first, inv = np.unique(parent, return_index=True, return_inverse=True)
-            num = np.zeros((uniq.size, values.shape[1]))
-            np.add.at(num, inv, a[:, None] * values[off[lv - 1] + here])
-            den = lay.area[off[lv] + uniq].astype(np.float64)
-            values[off[lv] + uniq] = num / np.where(den > 0, den, np.inf)[:, None]
-            here, ff, yy, xx = uniq, ff[first], yy[first], xx[first]
-        dst, src = lay.fills[lv]
-        kr.fill(values, dst, src)
-        mask[off[lv] + here] = True
-        mask[dst[np.isin(src, off[lv] + here)]] = True
-    hit = np.empty(out.shape[0], np.bool_)
-    kr.touched(p.starts, p.base, p.stride, mask, hit)
-    rows = np.nonzero(hit)[0]
-    kr.apply_rows(values, lay.weight, p.starts, p.base, p.stride, p.fx, p.fy, rows, out)
 
 
 def sample(data: np.ndarray, src: Projection, d: np.ndarray) -> np.ndarray:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 
 import numba as nb
+import numpy as np
 
 from .projections import ANGULAR, PARABOLOID, SPHERE, from_uv, to_uv
 
@@ -167,37 +168,190 @@ def sample_counts(src, dst, m, dst_area, rim_min, kmax, nmax, slack, nlev, lev, 
         cnt[t] = max(n, 1)  # none inside the disc: one sample at the nearest point inside
 
 
-@nb.njit(parallel=True, cache=True)
-def fill_taps(src, dst, m, starts, lev, nx, ny, lw, lh, offsets, base, pitch, fx, fy):
-    """Pass 2: the taps of every output texel, at ``starts[t]:starts[t+1]``."""
+@nb.njit(cache=True)
+def texel_taps(src, dst, m, t, lv, kx, ky, lw, lh, offsets, base, pitch, fx, fy):
+    """The taps of output texel ``t`` (a ``kx x ky`` grid at level ``lv``) into
+    ``base, pitch, fx, fy[0:n]``; returns ``n``.  A texel with no sample inside
+    its disc gets one tap at the nearest point inside."""
     sk, sb, srx, sry, _, sh, sw = src
     dk, db, drx, dry, _, dh, dw = dst
-    for t in nb.prange(starts.size - 1):
-        k = starts[t]
-        if starts[t + 1] == k:
-            continue
-        face, y, x = t // (dh * dw), (t // dw) % dh, t % dw
-        for j in range(ny[t]):
-            for i in range(nx[t]):
-                sx = x - 0.5 + (i + 0.5) / nx[t]
-                sy = y - 0.5 + (j + 0.5) / ny[t]
-                ox, oy, oz, ok = direction_at(dk, db, drx, dry, dh, dw, face, sx, sy)
-                if not ok:
-                    continue
-                qx = m[0, 0] * ox + m[0, 1] * oy + m[0, 2] * oz
-                qy = m[1, 0] * ox + m[1, 1] * oy + m[1, 2] * oz
-                qz = m[2, 0] * ox + m[2, 1] * oy + m[2, 2] * oz
-                base[k], pitch[k], fx[k], fy[k] = tap(
-                    sk, sb, srx, sry, sh, sw, lw, lh, offsets, qx, qy, qz, lev[t]
-                )
-                k += 1
-        if k == starts[t]:  # no sample fell inside the disc
-            u, v = inside_uv(dk, to_uv_coord(float(x), dw, drx), to_uv_coord(float(y), dh, dry))
-            ox, oy, oz, _ = from_uv(dk, db, face, u, v)
+    face, y, x = t // (dh * dw), (t // dw) % dh, t % dw
+    k = 0
+    for j in range(ky):
+        for i in range(kx):
+            sx = x - 0.5 + (i + 0.5) / kx
+            sy = y - 0.5 + (j + 0.5) / ky
+            ox, oy, oz, ok = direction_at(dk, db, drx, dry, dh, dw, face, sx, sy)
+            if not ok:
+                continue
             qx, qy, qz = _rotate(m, ox, oy, oz)
             base[k], pitch[k], fx[k], fy[k] = tap(
-                sk, sb, srx, sry, sh, sw, lw, lh, offsets, qx, qy, qz, lev[t]
+                sk, sb, srx, sry, sh, sw, lw, lh, offsets, qx, qy, qz, lv
             )
+            k += 1
+    if k == 0:
+        u, v = inside_uv(dk, to_uv_coord(float(x), dw, drx), to_uv_coord(float(y), dh, dry))
+        ox, oy, oz, _ = from_uv(dk, db, face, u, v)
+        qx, qy, qz = _rotate(m, ox, oy, oz)
+        base[0], pitch[0], fx[0], fy[0] = tap(
+            sk, sb, srx, sry, sh, sw, lw, lh, offsets, qx, qy, qz, lv
+        )
+        k = 1
+    return k
+
+
+@nb.njit(cache=True)
+def _merge(idx, w, n):
+    """Sort ``idx[:n]`` (carrying ``w``), sum duplicates; returns the new length."""
+    if n <= 32:
+        for i in range(1, n):
+            a, b = idx[i], w[i]
+            j = i - 1
+            while j >= 0 and idx[j] > a:
+                idx[j + 1], w[j + 1] = idx[j], w[j]
+                j -= 1
+            idx[j + 1], w[j + 1] = a, b
+    else:
+        order = np.argsort(idx[:n])
+        si, sw_ = idx[:n][order], w[:n][order]
+        idx[:n], w[:n] = si, sw_
+    m = 0
+    for i in range(n):
+        if m > 0 and idx[m - 1] == idx[i]:
+            w[m - 1] += w[i]
+        else:
+            idx[m], w[m] = idx[i], w[i]
+            m += 1
+    return m
+
+
+@nb.njit(cache=True)
+def _room(idx, w, need):
+    """``idx, w`` with room for ``need`` entries (grown by doubling, contents kept)."""
+    if need <= idx.size:
+        return idx, w
+    cap = max(need, 2 * idx.size)
+    i2, w2 = np.empty(cap, np.int64), np.empty(cap, np.float64)
+    i2[: idx.size], w2[: w.size] = idx, w
+    return i2, w2
+
+
+@nb.njit(cache=True)
+def texel_row(src, dst, m, t, lv, kx, ky, pyramid, scratch):
+    """Row ``t`` of the conversion operator over level-0 source texels.
+
+    The texel's taps average validity-weighted bilinear blocks of pyramid
+    level ``lv`` (as :func:`lightprobe.kernels.resample.texel_average`
+    does); every padded texel is replaced by its seam source (``redirect``),
+    and every level-``l`` texel by its children at level ``l - 1`` with
+    weights ``A_child / Σ A`` (as the solid-angle box of the pyramid does),
+    down to level 0.  ``pyramid`` is ``(lw, lh, offsets, redirect, weight,
+    area)`` of the padded source pyramid.  Returns ``n`` and the scratch
+    buffers, whose 5th and 6th hold the sorted padded level-0 indices and
+    their float64 weights (summing to 1) in ``[:n]``.
+    """
+    lw, lh, offsets, redirect, weight, area = pyramid
+    base, pitch, fx, fy, idx, w, idx2, w2 = scratch
+    n_taps = texel_taps(src, dst, m, t, lv, kx, ky, lw, lh, offsets, base, pitch, fx, fy)
+    idx, w = _room(idx, w, 4 * n_taps)
+    n = 0
+    n_ok = 0
+    for k in range(n_taps):
+        b, s = base[k], pitch[k]
+        gx, gy = np.float64(fx[k]), np.float64(fy[k])
+        bw = (
+            (1.0 - gx) * (1.0 - gy) * weight[b],
+            gx * (1.0 - gy) * weight[b + 1],
+            (1.0 - gx) * gy * weight[b + s],
+            gx * gy * weight[b + s + 1],
+        )
+        ws = bw[0] + bw[1] + bw[2] + bw[3]
+        if ws <= 0.0:
+            continue
+        n_ok += 1
+        for q, p in enumerate((b, b + 1, b + s, b + s + 1)):
+            r = redirect[p]
+            if bw[q] > 0.0 and r >= 0:
+                idx[n], w[n] = r, bw[q] / ws
+                n += 1
+    for i in range(n):
+        w[i] /= max(n_ok, 1)
+    for lev in range(lv, 0, -1):
+        n = _merge(idx, w, n)
+        h, wd = lh[lev - 1], lw[lev - 1]
+        idx2, w2 = _room(idx2, w2, 4 * n)
+        n2 = 0
+        ph, pw = lh[lev] + 2, lw[lev] + 2
+        for i in range(n):
+            r = idx[i] - offsets[lev]
+            f, yy, xx = r // (ph * pw), (r // pw) % ph - 1, r % pw - 1
+            a_sum = 0.0
+            for dy in range(2):
+                for dx in range(2):
+                    cy, cx = 2 * yy + dy, 2 * xx + dx
+                    if cy < h and cx < wd:
+                        a_sum += area[offsets[lev - 1] + (f * (h + 2) + cy + 1) * (wd + 2) + cx + 1]
+            if a_sum <= 0.0:
+                continue
+            for dy in range(2):
+                for dx in range(2):
+                    cy, cx = 2 * yy + dy, 2 * xx + dx
+                    if cy < h and cx < wd:
+                        c = offsets[lev - 1] + (f * (h + 2) + cy + 1) * (wd + 2) + cx + 1
+                        if area[c] > 0.0:
+                            idx2[n2], w2[n2] = c, w[i] * area[c] / a_sum
+                            n2 += 1
+        idx, w, idx2, w2 = idx2, w2, idx, w
+        n = n2
+    n = _merge(idx, w, n)
+    scratch = (base, pitch, fx, fy, idx, w, idx2, w2)
+    return n, scratch
+
+
+@nb.njit(parallel=True, cache=True)
+def operator_rows(
+    src, dst, m, lev, nx, ny, cnt, lw, lh, offsets, redirect, weight, area, ptr, idx, w, fill
+):
+    """The conversion operator as a sparse matrix over level-0 source texels.
+
+    With ``fill`` false, ``ptr[t + 1]`` gets the number of entries of row
+    ``t``; with ``fill`` true (``ptr`` then being their prefix sum), ``idx``
+    gets flat source-texel indices (``(f * H + y) * W + x``, unpadded) and
+    ``w`` float32 weights.  Rows are dealt round-robin to the chunks, so the
+    few expensive ones (a lat-long pole) spread over the threads.
+    """
+    _, _, _, _, _, sh, sw = src
+    pyramid = (lw, lh, offsets, redirect, weight, area)
+    n_rows = ptr.size - 1
+    chunks = 64
+    cap = max(int(cnt.max()), 1) if cnt.size else 1
+    for c in nb.prange(chunks):
+        scratch = (
+            np.empty(cap, np.int64),
+            np.empty(cap, np.int32),
+            np.empty(cap, np.float32),
+            np.empty(cap, np.float32),
+            np.empty(64, np.int64),
+            np.empty(64, np.float64),
+            np.empty(64, np.int64),
+            np.empty(64, np.float64),
+        )
+        for t in range(c, n_rows, chunks):
+            if cnt[t] == 0:
+                if not fill:
+                    ptr[t + 1] = 0
+                continue
+            n, scratch = texel_row(src, dst, m, t, lev[t], nx[t], ny[t], pyramid, scratch)
+            if not fill:
+                ptr[t + 1] = n
+                continue
+            ri, rw = scratch[4], scratch[5]
+            k = ptr[t]
+            for i in range(n):
+                r = ri[i]
+                f, yy, xx = r // ((sh + 2) * (sw + 2)), (r // (sw + 2)) % (sh + 2), r % (sw + 2)
+                idx[k + i] = (f * sh + yy - 1) * sw + xx - 1
+                w[k + i] = rw[i]
 
 
 @nb.njit(parallel=True, cache=True)

@@ -32,38 +32,6 @@ def scatter_level0(data, limit, values, offset, h, w):
 
 
 @nb.njit(parallel=True, cache=True)
-def spikes(data, limit):
-    """Flat texel indices where some channel exceeds ``limit``, and the excesses."""
-    f_n, h, w, c_n = data.shape
-    rows = f_n * h
-    count = np.zeros(rows + 1, np.int64)
-    for r in nb.prange(rows):
-        f, y = r // h, r % h
-        for x in range(w):
-            for c in range(c_n):
-                if data[f, y, x, c] > limit[c]:
-                    count[r + 1] += 1
-                    break
-    start = np.cumsum(count)
-    idx = np.empty(start[-1], np.int64)
-    exc = np.zeros((start[-1], c_n), np.float32)
-    for r in nb.prange(rows):
-        f, y = r // h, r % h
-        i = start[r]
-        for x in range(w):
-            hit = False
-            for c in range(c_n):
-                if data[f, y, x, c] > limit[c]:
-                    hit = True
-            if hit:
-                idx[i] = r * w + x
-                for c in range(c_n):
-                    exc[i, c] = max(data[f, y, x, c] - limit[c], 0.0)
-                i += 1
-    return idx, exc
-
-
-@nb.njit(parallel=True, cache=True)
 def downsample(values, area, src_off, src_h, src_w, dst_off, dst_h, dst_w, n_faces):
     """Solid-angle-weighted 2x2 box: ``L' = Σ A L / Σ A`` over each block.
 
@@ -161,115 +129,112 @@ def apply_plan(values, weight, starts, base, stride, fx, fy, out, all_valid=Fals
         texel_average(values, weight, starts, base, stride, fx, fy, t, all_valid, out, t)
 
 
-@nb.njit(cache=True)
-def apply_plan_adjoint(weight, starts, base, stride, fx, fy, g, acc):
-    """``acc += Wᵀ g`` for the operator :func:`apply_plan` computes (1 channel)."""
-    for t in range(starts.size - 1):
-        n_ok = 0
-        for k in range(starts[t], starts[t + 1]):
-            b = base[k]
-            s = stride[k]
-            if weight[b] + weight[b + 1] + weight[b + s] + weight[b + s + 1] > 0.0:
-                n_ok += 1
-        if n_ok == 0 or g[t] == 0.0:
-            continue
-        gt = g[t] / n_ok
-        for k in range(starts[t], starts[t + 1]):
-            b = base[k]
-            s = stride[k]
-            gx = fx[k]
-            gy = fy[k]
-            w00, w10, w01, w11, ws = bilinear(weight, b, s, gx, gy)
-            if ws > 0.0:
-                f = gt / ws
-                acc[b] += f * w00
-                acc[b + 1] += f * w10
-                acc[b + s] += f * w01
-                acc[b + s + 1] += f * w11
+#: fastmath without "no NaN / no inf": reassociation lets the sums vectorise.
+_FAST = {"reassoc", "contract", "nsz", "arcp"}
 
 
-@nb.njit(cache=True)
-def fill_adjoint(acc, dst, src):
-    """Adjoint of :func:`fill`: a filled texel's weight goes back to its source."""
-    for k in range(dst.size):
-        if src[k] >= 0:
-            acc[src[k]] += acc[dst[k]]
-        acc[dst[k]] = 0.0
+@nb.njit(parallel=True, cache=True, fastmath=_FAST)
+def source_stats(data, area, colw, width, c_n):
+    """Per source row of ``width`` texels and channel: ``Σ Ω L``, ``Σ Ω |L|``,
+    ``Σ c L`` and ``max L``, as ``(rows, 4, C)`` float64.
 
-
-@nb.njit(parallel=True, cache=True)
-def downsample_adjoint(acc, area, src_off, src_h, src_w, dst_off, dst_h, dst_w, n_faces):
-    """Adjoint of :func:`downsample`: a parent's weight goes to its children by area."""
-    spw, dpw = src_w + 2, dst_w + 2
-    for fy in nb.prange(n_faces * dst_h):
-        f = fy // dst_h
-        y = fy % dst_h
-        for x in range(dst_w):
-            d = dst_off + (f * (dst_h + 2) + y + 1) * dpw + x + 1
-            g = acc[d]
-            if g == 0.0:
-                continue
-            a_sum = 0.0
-            for dy in range(2):
-                for dx in range(2):
-                    sy, sx = 2 * y + dy, 2 * x + dx
-                    if sy < src_h and sx < src_w:
-                        a_sum += area[src_off + (f * (src_h + 2) + sy + 1) * spw + sx + 1]
-            if a_sum > 0.0:
-                for dy in range(2):
-                    for dx in range(2):
-                        sy, sx = 2 * y + dy, 2 * x + dx
-                        if sy < src_h and sx < src_w:
-                            s = src_off + (f * (src_h + 2) + sy + 1) * spw + sx + 1
-                            acc[s] += g * area[s] / a_sum
-            acc[d] = 0.0
-
-
-@nb.njit(parallel=True, cache=True)
-def channel_stats(values, area, n):
-    """Per channel over the first ``n`` rows: ``Σ area·v``, ``Σ area·|v|`` and ``max v``."""
-    c_n = values.shape[1]
-    chunks = 64
-    step = (n + chunks - 1) // chunks
-    part = np.zeros((chunks, 3, c_n))
-    for b in nb.prange(chunks):
+    ``data`` is the flat ``(N * C,)`` pixels, ``area`` the texels' solid
+    angles ``Ω`` and ``colw`` what the operator delivers of each texel,
+    ``c_j = Σ_i Ω_i W_ij``.  The maximum includes texels of zero solid angle
+    (outside a disc): a spike found there has ``c = 0`` and changes nothing.
+    """
+    rows = data.size // (width * c_n)
+    out = np.empty((rows, 4, c_n))
+    for r in nb.prange(rows):
+        acc = np.zeros((4, c_n))
         for c in range(c_n):
-            part[b, 2, c] = -np.inf
-        for k in range(b * step, min(n, (b + 1) * step)):
-            a = area[k]
+            acc[3, c] = data[r * width * c_n + c]
+        for k in range(r * width, (r + 1) * width):
+            a, g = area[k], colw[k]
             for c in range(c_n):
-                v = values[k, c]
-                part[b, 0, c] += a * v
-                part[b, 1, c] += a * abs(v)
-                if a > 0.0 and v > part[b, 2, c]:
-                    part[b, 2, c] = v
-    out = np.empty((3, c_n))
-    for c in range(c_n):
-        out[0, c] = part[:, 0, c].sum()
-        out[1, c] = part[:, 1, c].sum()
-        out[2, c] = part[:, 2, c].max()
+                v = data[k * c_n + c]
+                acc[0, c] += a * v
+                acc[1, c] += a * abs(v)
+                acc[2, c] += g * v
+                acc[3, c] = max(acc[3, c], v)
+        out[r] = acc
     return out
 
 
-@nb.njit(parallel=True, cache=True)
-def touched(starts, base, stride, mask, hit):
-    """``hit[t]``: some tap of output texel ``t`` reads a texel where ``mask`` is set."""
-    for t in nb.prange(starts.size - 1):
-        h = False
-        for k in range(starts[t], starts[t + 1]):
-            b = base[k]
-            s = stride[k]
-            if mask[b] or mask[b + 1] or mask[b + s] or mask[b + s + 1]:
-                h = True
-                break
-        hit[t] = h
+@nb.njit(cache=True)
+def spikes(data, width, rows, limit):
+    """Flat indices of the texels of source ``rows`` where some channel exceeds
+    ``limit``, and the excesses ``max(L - limit, 0)``, in index order."""
+    c_n = data.shape[1]
+    n = 0
+    for r in rows:
+        for k in range(r * width, (r + 1) * width):
+            for c in range(c_n):
+                if data[k, c] > limit[c]:
+                    n += 1
+                    break
+    idx = np.empty(n, np.int64)
+    exc = np.zeros((n, c_n), np.float32)
+    i = 0
+    for r in rows:
+        for k in range(r * width, (r + 1) * width):
+            hit = False
+            for c in range(c_n):
+                if data[k, c] > limit[c]:
+                    hit = True
+            if hit:
+                idx[i] = k
+                for c in range(c_n):
+                    exc[i, c] = max(data[k, c] - limit[c], 0.0)
+                i += 1
+    return idx, exc
 
 
-@nb.njit(parallel=True, cache=True)
-def apply_rows(values, weight, starts, base, stride, fx, fy, rows, out):
-    """``out[rows[i]] += `` what :func:`apply_plan` gives output texel ``rows[i]``."""
-    for i in nb.prange(rows.size):
-        row = np.empty((1, values.shape[1]), np.float32)
-        texel_average(values, weight, starts, base, stride, fx, fy, rows[i], False, row, 0)
-        for c in range(row.shape[1]):
-            out[rows[i], c] += row[0, c]
+@nb.njit(cache=True)
+def column_sums(ptr, idx, w, g, n_src):
+    """``c = Wᵀ g`` for the sparse operator ``(ptr, idx, w)``, float64."""
+    c = np.zeros(n_src)
+    for t in range(ptr.size - 1):
+        gt = g[t]
+        for k in range(ptr[t], ptr[t + 1]):
+            c[idx[k]] += gt * w[k]
+    return c
+
+
+@nb.njit(parallel=True, cache=True, fastmath=_FAST)
+def apply_operator(ptr, idx, w, data, spk, delta, scale, out):
+    """``out = scale * W (data + δ)``: row ``t`` of ``W`` is ``w[k]`` at source
+    texels ``idx[k]``, ``ptr[t] <= k < ptr[t+1]``, sorted by index.
+
+    ``δ`` is non-zero only at the sorted source texels ``spk`` (``delta`` per
+    channel); a row whose index range holds none of them skips the lookup.
+    """
+    c_n = data.shape[1]
+    n_spk = spk.size
+    for t in nb.prange(ptr.size - 1):
+        k0, k1 = ptr[t], ptr[t + 1]
+        if c_n == 3:
+            s0 = s1 = s2 = np.float32(0.0)
+            for k in range(k0, k1):
+                j, wk = idx[k], w[k]
+                s0 += wk * data[j, 0]
+                s1 += wk * data[j, 1]
+                s2 += wk * data[j, 2]
+            out[t, 0], out[t, 1], out[t, 2] = s0, s1, s2
+        else:
+            for c in range(c_n):
+                out[t, c] = 0.0
+            for k in range(k0, k1):
+                j, wk = idx[k], w[k]
+                for c in range(c_n):
+                    out[t, c] += wk * data[j, c]
+        if n_spk and k1 > k0:
+            q = np.searchsorted(spk, idx[k0])
+            if q < n_spk and spk[q] <= idx[k1 - 1]:
+                for k in range(k0, k1):
+                    q = np.searchsorted(spk, idx[k])
+                    if q < n_spk and spk[q] == idx[k]:
+                        for c in range(c_n):
+                            out[t, c] += w[k] * delta[q, c]
+        for c in range(c_n):
+            out[t, c] *= scale[c]
