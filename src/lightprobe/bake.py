@@ -52,6 +52,7 @@ class Preset:
     schedule: str = "linear"
     to_one: bool = False  # mip chain down to 1x1 (the engine maps roughness 1 to the last mip)
     zstd: int | None = None
+    shaders: tuple[str, ...] = ()  # SH snippets: glsl, hlsl, wgsl
     extras: tuple[str, ...] = field(default_factory=tuple)
     doc: str = ""
 
@@ -66,6 +67,7 @@ PRESETS: dict[str, Preset] = {
             "ktx2",
             "rgba16f",
             zstd=10,
+            shaders=("glsl", "wgsl"),
             extras=("lut", "ext_lights_image_based"),
             doc="KTX2 cube with its chain + EXT_lights_image_based block (RGBD PNG faces)",
         ),
@@ -85,6 +87,7 @@ PRESETS: dict[str, Preset] = {
             "ktx2",
             "rgba16f",
             zstd=10,
+            shaders=("glsl", "wgsl"),
             extras=("latlong_hdr",),
             doc="KTX2 cubes in three.js's x-flipped cube frame, equirect .hdr, LightProbe SH",
         ),
@@ -93,6 +96,7 @@ PRESETS: dict[str, Preset] = {
             "unity",
             "dds",
             "rgba16f",
+            shaders=("hlsl",),
             doc="DDS cubes (DX10 header) in Unity's left-handed frame, SH in Unity's frame",
         ),
         Preset(
@@ -100,6 +104,7 @@ PRESETS: dict[str, Preset] = {
             "unreal",
             "dds",
             "rgba16f",
+            shaders=("hlsl",),
             extras=("latlong_hdr",),
             doc="DDS cubes in Unreal's Z-up left-handed frame, equirect .hdr for HDRI Backdrop",
         ),
@@ -108,6 +113,7 @@ PRESETS: dict[str, Preset] = {
             "lightprobe",
             "ktx2",
             "rgba16f",
+            shaders=("glsl",),
             extras=("latlong_exr",),
             doc="panorama EXR for PanoramaSkyMaterial, KTX2 chain, SH",
         ),
@@ -116,6 +122,7 @@ PRESETS: dict[str, Preset] = {
             "lightprobe",
             "exr",
             "half",
+            shaders=("glsl", "hlsl", "wgsl"),
             extras=("lut", "irradiance"),
             doc="one EXR per level (hcross), all levels in one mip-mapped OpenEXR cube, "
             "irradiance cube, LUT, SH JSON",
@@ -280,9 +287,11 @@ def bake(
         path = out / f"{name}_skybox.exr"
         save(EnvMap(skybox, get_projection("cube")), path, layout="hcross", dtype="half")
         record(path, "skybox", size=sky_n)
-    sh_path = out / f"{name}_sh.json"
-    write_text(sh_path, sh_text(coeffs, "json", window=window, units="E/pi"))
-    record(sh_path, "sh", units="E/pi", window="auto")
+    frame = f"{conv.name} frame (d_lightprobe = {np.asarray(m).astype(int).tolist()} d)"
+    for fmt in ("json", *p.shaders):
+        path = out / f"{name}_sh.{fmt}"
+        write_text(path, sh_text(coeffs, fmt, window=window, units="E/pi", frame=frame))
+        record(path, "sh", units="E/pi", window="auto")
     if "latlong_hdr" in p.extras or "latlong_exr" in p.extras:
         suffix = ".hdr" if "latlong_hdr" in p.extras else ".exr"
         path = out / f"{name}_latlong{suffix}"

@@ -37,8 +37,16 @@ def basis_constants() -> np.ndarray:
     return sh.sh_basis(d, 3) / _poly_values(d)
 
 
+_OUR_FRAME = "lightprobe frame (+Y up, -Z forward)"
+
+
 def export(
-    coeffs: np.ndarray, fmt: str, *, window: np.ndarray | None = None, units: str = "E/pi"
+    coeffs: np.ndarray,
+    fmt: str,
+    *,
+    window: np.ndarray | None = None,
+    units: str = "E/pi",
+    frame: str = _OUR_FRAME,
 ) -> str:
     """Text of the SH file in format ``fmt``.
 
@@ -51,6 +59,8 @@ def export(
         Per-band window applied to the irradiance.
     units : {'E', 'E/pi'}
         What the irradiance coefficients and shader functions return.
+    frame : str
+        The frame the coefficients are in, as the files should state it.
 
     Examples
     --------
@@ -73,7 +83,7 @@ def export(
             {
                 "bands": bands,
                 "basis": "real orthonormal SH, no Condon-Shortley phase, polar axis z, "
-                "lightprobe frame (+Y up, -Z forward); index l*l + l + m",
+                f"{frame}; index l*l + l + m",
                 "radiance": coeffs.tolist(),
                 "irradiance": irr.tolist(),
                 "irradiance_units": units,
@@ -89,7 +99,7 @@ def export(
         raise LightprobeError(f"shader formats take at most 3 bands (9 coefficients), got {bands}")
     pre = np.zeros((9, coeffs.shape[1]))
     pre[: bands * bands] = irr * basis_constants()[: bands * bands, None]
-    return _shader(fmt, pre, units)
+    return _shader(fmt, pre, units, frame)
 
 
 def _vec(values, ctor):
@@ -97,16 +107,13 @@ def _vec(values, ctor):
     return f"{ctor}({', '.join(f'{x:.9g}' for x in v)})"
 
 
-def _header(units: str, comment: str) -> str:
+def _header(units: str, comment: str, frame: str) -> str:
     what = (
         "irradiance / pi (multiply by albedo for diffuse radiance)"
         if units == "E/pi"
         else ("irradiance E")
     )
-    return (
-        f"{comment} lightprobe SH: returns {what}; n is a unit normal in the "
-        f"lightprobe frame (+Y up, -Z forward).\n"
-    )
+    return f"{comment} lightprobe SH: returns {what}; n is a unit normal in the {frame}.\n"
 
 
 #: Per shading language: vector type, constant-array opening and closing, and
@@ -134,9 +141,10 @@ _LANGUAGES = {
 }
 
 
-def _shader(fmt: str, pre: np.ndarray, units: str) -> str:
+def _shader(fmt: str, pre: np.ndarray, units: str, frame: str) -> str:
     vec, opening, closing, function = _LANGUAGES[fmt]
     items = ",\n    ".join(_vec(c, vec) for c in pre)
     terms = [f"SH_C[{k}]" + ("" if k == 0 else f" * {_POLY[k]}") for k in range(9)]
     body = "    return " + "\n        + ".join(terms) + ";\n"
-    return _header(units, "//") + f"{opening}\n    {items}{closing}\n{function}\n" + body + "}\n"
+    head = _header(units, "//", frame)
+    return head + f"{opening}\n    {items}{closing}\n{function}\n" + body + "}\n"
