@@ -1,0 +1,217 @@
+"""Rendering a scene: vertex stage, rasterizer, fragment stage, shading, resolve.
+
+``render`` draws :class:`Scene` objects lit by their environment, with
+``spp = k²`` samples per pixel on a ``k × k`` grid of sub-pixel centres
+averaged by a box filter.  ``shading="pixel"`` evaluates every material
+term per sample; ``"vertex"`` evaluates it once per vertex (normal and view
+at the vertex) and interpolates the colour across each triangle (Gouraud),
+which is what makes coarse meshes look wrong under a mirror.  Objects marked
+``dynamic`` see the other objects through a cube map rendered from their
+centre (:mod:`lightprobe.render.dynamic`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import LightprobeError
+from .camera import Camera
+from .materials import Material
+from .mesh import Mesh
+from .normalmap import NormalMap, perturb
+from .raster import Placed, World, fragment_stage, interpolate, rasterize, vertex_stage
+from .shading import Lighting
+
+SHADINGS = ("pixel", "vertex")
+
+
+@dataclass(frozen=True, eq=False)
+class Instance:
+    """One object: a mesh, its world matrix, material and optional normal map.
+
+    ``dynamic``: shade it with a cube map of the scene rendered from its
+    centre instead of the environment alone, so the other objects appear in
+    its reflection.
+    """
+
+    mesh: Mesh
+    material: Material = field(default_factory=Material)
+    matrix: np.ndarray = field(default_factory=lambda: np.eye(4))
+    normal_map: NormalMap | None = None
+    dynamic: bool = False
+
+    @property
+    def centre(self) -> np.ndarray:
+        return np.asarray(self.matrix, np.float64)[:3, 3]
+
+
+@dataclass(frozen=True, eq=False)
+class Scene:
+    """Objects, the environment that lights them, the camera and the background
+    (``None``: the environment, a skybox; else an RGB colour)."""
+
+    objects: list[Instance]
+    lighting: Lighting
+    camera: Camera = field(default_factory=Camera)
+    background: tuple | None = None
+
+
+def check_spp(spp: int) -> int:
+    """The grid side ``k`` of ``spp = k²`` samples per pixel."""
+    k = int(round(np.sqrt(spp))) if isinstance(spp, (int, np.integer)) and spp > 0 else 0
+    if k < 1 or k * k != spp or k > 16:
+        raise LightprobeError(f"--spp must be a square number of samples 1..256, got {spp!r}")
+    return k
+
+
+def render(
+    scene: Scene,
+    width: int = 512,
+    height: int = 512,
+    *,
+    spp: int = 1,
+    shading: str = "pixel",
+    bounces: int = 1,
+    dynamic_size: int = 128,
+    reference: int | None = None,
+    seed: int = 0,
+) -> np.ndarray:
+    """The scene as an ``(H, W, 3)`` float32 linear radiance image.
+
+    Parameters
+    ----------
+    scene : Scene
+    width, height : int
+        Image size in pixels.
+    spp : int
+        Samples per pixel, a square (1, 4, 9, 16...), box-filtered.
+    shading : {'pixel', 'vertex'}
+    bounces : int
+        Dynamic cube maps: each bounce re-renders the maps with the previous
+        bounce's maps on the reflective objects (1: they see the others lit
+        by the environment only).
+    dynamic_size : int
+        Face edge of the dynamic cube maps.
+    reference : int, optional
+        Monte Carlo samples per shading point: the ground truth of the split
+        sum (:func:`lightprobe.render.reference.shade_reference`) instead of it.
+    """
+    if not (isinstance(width, (int, np.integer)) and isinstance(height, (int, np.integer))):
+        raise LightprobeError(f"image size must be whole numbers, got {width!r}x{height!r}")
+    if not (1 <= width <= 16384 and 1 <= height <= 16384):
+        raise LightprobeError(f"image size must be 1..16384 pixels a side, got {width}x{height}")
+    if shading not in SHADINGS:
+        raise LightprobeError(f"shading must be pixel or vertex, got {shading!r}")
+    if not isinstance(bounces, (int, np.integer)) or not 0 <= bounces <= 8:
+        raise LightprobeError(f"--bounces must be 0..8, got {bounces!r}")
+    k = check_spp(spp)
+    envs = [scene.lighting] * len(scene.objects)
+    if any(o.dynamic for o in scene.objects) and bounces > 0:
+        from .dynamic import dynamic_lightings
+
+        envs = dynamic_lightings(scene, bounces, dynamic_size, shading)
+    big = draw(scene, scene.camera, width * k, height * k, envs, shading, reference, seed)
+    return (
+        big.reshape(height, k, width, k, 3).mean(axis=(1, 3), dtype=np.float64).astype(np.float32)
+    )
+
+
+def draw(
+    scene: Scene,
+    camera: Camera,
+    width: int,
+    height: int,
+    envs: list[Lighting],
+    shading: str = "pixel",
+    reference: int | None = None,
+    seed: int = 0,
+    skip: int | None = None,
+) -> np.ndarray:
+    """One sample per pixel of ``camera``'s view, each object lit by ``envs[i]``
+    (object ``skip`` left out), ``(H, W, 3)`` float32."""
+    keep = [i for i in range(len(scene.objects)) if i != skip]
+    image = np.zeros((height, width, 3), np.float32)
+    frag = None
+    if keep:
+        objs = [scene.objects[i] for i in keep]
+        world = vertex_stage([Placed(o.mesh, o.matrix) for o in objs])
+        frag = rasterize(world, camera, width, height)
+        colour = _shade(
+            world, frag, objs, [envs[i] for i in keep], camera, shading, reference, seed
+        )
+        image[frag.samples[:, 0], frag.samples[:, 1]] = colour
+        bg = frag.background
+    else:
+        rows, cols = np.nonzero(np.ones((height, width), bool))
+        bg = np.stack([rows, cols], 1)
+    if scene.background is None:
+        cam = camera.ray_table(width / height)
+        image[bg[:, 0], bg[:, 1]] = scene.lighting.background(bg, cam, width, height)
+    else:
+        image[bg[:, 0], bg[:, 1]] = np.asarray(scene.background, np.float32)
+    return image
+
+
+def _shade(world: World, frag, objs, envs, camera, shading, reference, seed) -> np.ndarray:
+    """Colour of every covered sample, object by object's environment."""
+    materials = [o.material for o in objs]
+    eye = np.asarray(camera.eye)
+    out = np.zeros((len(frag.samples), 3), np.float32)
+    if shading == "vertex":
+        vcol = np.zeros((len(world.pos), 3))
+        view = eye - world.pos
+        view /= np.linalg.norm(view, axis=1, keepdims=True)
+        for env, idx in _groups(envs):
+            sel = np.isin(world.vert_obj, idx)
+            vcol[sel] = env.shade(world.nrm[sel], view[sel], world.vert_obj[sel], materials)
+        return interpolate(world, frag, vcol).astype(np.float32)
+    pos, normal, uv, tangent = fragment_stage(world, frag)
+    for o, item in enumerate(objs):
+        if item.normal_map is not None:
+            sel = frag.obj == o
+            normal[sel] = perturb(item.normal_map, normal[sel], tangent[sel], uv[sel])
+    view = eye - pos
+    view /= np.linalg.norm(view, axis=1, keepdims=True)
+    for env, idx in _groups(envs):
+        sel = np.isin(frag.obj, idx)
+        if reference:
+            out[sel] = _reference(
+                env, normal[sel], view[sel], frag.obj[sel], materials, reference, seed
+            )
+        else:
+            out[sel] = env.shade(normal[sel], view[sel], frag.obj[sel], materials)
+    return out
+
+
+def _groups(envs: list[Lighting]):
+    """``(lighting, [object indices])`` for each distinct lighting."""
+    seen: dict[int, list[int]] = {}
+    for i, e in enumerate(envs):
+        seen.setdefault(id(e), []).append(i)
+    return [(envs[v[0]], v) for v in seen.values()]
+
+
+def _reference(env: Lighting, normal, view, mat_id, materials, spp, seed) -> np.ndarray:
+    """Monte Carlo radiance of the split-sum materials, the mirror's exact delta."""
+    try:
+        from .reference import shade_reference
+    except ImportError:
+        raise LightprobeError(
+            "--reference needs lightprobe.render.reference, which this build lacks"
+        ) from None
+    out = env.shade(normal, view, mat_id, materials)
+    mc = np.array([m.kind != "mirror" for m in materials])[mat_id]
+    if not mc.any():
+        return out
+    m_ids = mat_id[mc]
+    base = np.array([m.base_color for m in materials])[m_ids]
+    metal = np.array([m.metallic if m.kind != "diffuse" else 0.0 for m in materials])[m_ids]
+    rough = np.array([m.roughness if m.kind != "diffuse" else 1.0 for m in materials])[m_ids]
+    f0 = np.array([m.f0_rgb() if m.kind != "diffuse" else np.zeros(3) for m in materials])[m_ids]
+    n, v = normal[mc], view[mc]
+    flip = np.sum(n * v, axis=1) < 0
+    n[flip] = -n[flip]
+    out[mc] = shade_reference(n, v, base, metal, rough, env.env, spp, seed=seed, f0=f0)
+    return out

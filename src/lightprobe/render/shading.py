@@ -1,0 +1,202 @@
+"""The environment as the shading kernels read it, and the shading call.
+
+:class:`Lighting` wraps an :class:`~lightprobe.envmap.EnvMap` and builds,
+each once and only when a material needs it:
+
+- ``sharp``: the map itself in its own projection and frame, padded and
+  seam-filled (:func:`lightprobe.resample.build_pyramid`): the skybox and
+  mirror lookups, seam-aware bilinear;
+- ``glossy``: the GGX-prefiltered cube mip chain
+  (:func:`lightprobe.lighting.prefilter.prefilter`, roughness ``l/(L − 1)``
+  at level ``l``) packed as one pyramid, so a lookup at ``lod = R (L − 1)``
+  is trilinear between the two levels around roughness R;
+- ``sh``: the irradiance SH (*Ramamoorthi & Hanrahan 2001*, auto-windowed
+  against ringing), or ``irradiance="exact"``: the brute-force irradiance
+  cube of :mod:`lightprobe.lighting.irradiance`;
+- the DFG table of :mod:`lightprobe.lighting.brdf_lut` (shared).
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from functools import cached_property, lru_cache
+
+import numba as nb
+import numpy as np
+
+from .. import resample as rs
+from ..envmap import EnvMap
+from ..errors import LightprobeError
+from ..kernels import render as kr
+from ..kernels import resample as kres
+from ..lighting import sh
+from ..lighting.brdf_lut import dfg_lut
+from ..lighting.irradiance import irradiance
+from ..lighting.prefilter import prefilter
+from ..projections import get_projection
+from .materials import Material, material_table
+
+
+def texture(faces: np.ndarray, proj, frame: np.ndarray, levels: int = 1) -> tuple:
+    """The kernels' texture tuple of ``faces (F, H, W, C)`` (``levels`` > 1: the
+    faces' own box pyramid)."""
+    shape = faces.shape[:3]
+    values = rs.build_pyramid(np.ascontiguousarray(faces, np.float32), proj, levels)
+    lay = rs.source_layout(proj, shape, levels)
+    lw, lh, offsets = rs._level_tables(shape)
+    return (
+        values,
+        lay.weight,
+        rs.grid(proj, shape),
+        lw,
+        lh,
+        offsets,
+        levels,
+        np.ascontiguousarray(np.asarray(frame, np.float64).T),
+    )
+
+
+def chain_texture(levels: list[EnvMap]) -> tuple:
+    """A prefiltered chain (cube faces halving per level) as one trilinear texture."""
+    cube = get_projection("cube")
+    n = levels[0].size
+    shape = (6, n, n)
+    for lv, m in enumerate(levels):
+        if m.size != max(n >> lv, 1):
+            raise LightprobeError("a prefiltered chain must halve its face size per level")
+    lay = rs.source_layout(cube, shape, len(levels))
+    values = np.empty((lay.total, levels[0].channels), np.float32)
+    inf = np.full(levels[0].channels, np.inf, np.float32)
+    for lv, m in enumerate(levels):
+        _, h, w = lay.shapes[lv]
+        kres.scatter_level0(m.faces, inf, values, int(lay.offsets[lv]), h, w)
+        kres.fill(values, *lay.fills[lv])
+    lw, lh, offsets = rs._level_tables(shape)
+    return (values, lay.weight, rs.grid(cube, shape), lw, lh, offsets, len(levels), np.eye(3))
+
+
+def threads(kernel, n: int, *args) -> None:
+    """Run ``kernel(lo, hi, *args)`` over ``[0, n)`` in one chunk per numba thread."""
+    k = max(1, min(nb.get_num_threads(), n // 256))
+    cuts = np.linspace(0, n, k + 1).astype(int)
+    if k == 1:
+        kernel(0, n, *args)
+        return
+    with ThreadPoolExecutor(k) as pool:
+        list(pool.map(lambda i: kernel(cuts[i], cuts[i + 1], *args), range(k)))
+
+
+@lru_cache(maxsize=4)
+def _lut(correlated: bool = True) -> np.ndarray:
+    return dfg_lut(64, samples=1024, correlated=correlated).astype(np.float64)
+
+
+class Lighting:
+    """An environment prepared for shading (see the module docstring).
+
+    Parameters
+    ----------
+    env : EnvMap
+        Radiance; at least three channels are used (one is repeated).
+    glossy_size : int
+        Face edge of the prefiltered chain's level 0 (a power of two).
+    glossy_levels : int
+        Levels of the chain, roughness ``l/(levels − 1)``.
+    samples : int
+        Prefilter samples per texel at level 1.
+    irradiance_method : {'sh', 'exact'}
+        Diffuse light from 3-band SH or the brute-force irradiance cube.
+    """
+
+    def __init__(
+        self,
+        env: EnvMap,
+        *,
+        glossy_size: int = 128,
+        glossy_levels: int = 6,
+        samples: int = 64,
+        irradiance_method: str = "sh",
+    ) -> None:
+        if not isinstance(env, EnvMap):
+            raise LightprobeError(f"the environment must be an EnvMap, got {type(env).__name__}")
+        if irradiance_method not in ("sh", "exact"):
+            raise LightprobeError(
+                f"irradiance method must be sh or exact, got {irradiance_method!r}"
+            )
+        if glossy_size < 8 or glossy_size & (glossy_size - 1):
+            raise LightprobeError(f"glossy_size must be a power of two >= 8, got {glossy_size}")
+        self.env = env
+        self.glossy_size = int(glossy_size)
+        self.glossy_levels = max(2, min(int(glossy_levels), int(np.log2(glossy_size)) + 1))
+        self.samples = int(samples)
+        self.irradiance_method = irradiance_method
+
+    @cached_property
+    def sharp(self) -> tuple:
+        return texture(self.env.faces, self.env.projection, self.env.frame)
+
+    @cached_property
+    def glossy(self) -> tuple:
+        rough = list(np.linspace(0.0, 1.0, self.glossy_levels))
+        maps, _ = prefilter(
+            self.env,
+            size=self.glossy_size,
+            levels=self.glossy_levels,
+            roughness=rough,
+            samples=self.samples,
+        )
+        return chain_texture(maps)
+
+    @cached_property
+    def irradiance_sh(self) -> np.ndarray:
+        c = sh.project(self.env, 3)
+        e = sh.irradiance_coefficients(c, sh.window(3, "auto", c))
+        if e.shape[1] < 3:
+            e = np.repeat(e[:, :1], 3, axis=1)
+        return np.ascontiguousarray(e[:, :3])
+
+    @cached_property
+    def irradiance_map(self) -> tuple:
+        e = irradiance(self.env, method="exact", size=32)
+        return texture(e.faces, e.projection, e.frame)
+
+    def shade(
+        self, normal: np.ndarray, view: np.ndarray, mat_id: np.ndarray, materials: list[Material]
+    ) -> np.ndarray:
+        """Outgoing radiance ``(P, 3)`` float32 of each point (unit normal and view)."""
+        out = np.zeros((len(normal), 3), np.float64)
+        if len(normal) == 0:
+            return out.astype(np.float32)
+        used = {materials[i] for i in np.unique(mat_id)}
+        sharp = self.sharp
+        glossy = self.glossy if any(m.split_sum for m in used) else sharp
+        needs_e = any(m.kind == "diffuse" or (m.split_sum and m.metallic < 1) for m in used)
+        use_irr = needs_e and self.irradiance_method == "exact"
+        irr = self.irradiance_map if use_irr else sharp
+        e_sh = self.irradiance_sh if needs_e and not use_irr else np.zeros((9, 3))
+        threads(
+            kr.shade,
+            len(normal),
+            np.ascontiguousarray(normal, np.float64),
+            np.ascontiguousarray(view, np.float64),
+            np.ascontiguousarray(mat_id, np.int64),
+            material_table(materials),
+            sharp,
+            glossy,
+            float(self.glossy_levels - 1),
+            _lut(),
+            e_sh,
+            sh._norms(3),
+            irr,
+            use_irr,
+            out,
+        )
+        return out.astype(np.float32)
+
+    def background(self, samples: np.ndarray, cam: np.ndarray, width: int, height: int):
+        """The skybox: radiance ``(Q, 3)`` along the rays of background samples."""
+        out = np.zeros((len(samples), 3), np.float64)
+        if len(samples):
+            s = np.ascontiguousarray(samples, np.int64)
+            threads(kr.skybox, len(s), s, cam, width, height, self.sharp, out)
+        return out.astype(np.float32)
