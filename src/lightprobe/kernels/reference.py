@@ -95,17 +95,22 @@ def _basis(nx, ny, nz):
 def lookup(rad, x, y, z):
     """Bilinear radiance (r, g, b) along ``(x, y, z)`` (our frame), as :func:`EnvMap.sample`.
 
-    ``rad = (values, weight, kind, basis, rx, ry, h, w, lw, lh, offsets, inv)``:
-    the map's padded, seam-filled level 0 and its validity weights, its plan
-    grid less the face count and its level tables (see kernels.plan), and
-    ``inv`` taking our frame to the stored one.
+    ``rad = (values, weight, all_valid, kind, basis, rx, ry, h, w, lw, lh, offsets, inv)``:
+    the map's padded, seam-filled level 0 and its validity weights (not read
+    when ``all_valid``: no disc), its plan grid less the face count and its
+    level tables (see kernels.plan), and ``inv`` taking our frame to the
+    stored one.
     """
-    values, weight, kind, basis, rx, ry, h, w, lw, lh, offsets, inv = rad
+    values, weight, all_valid, kind, basis, rx, ry, h, w, lw, lh, offsets, inv = rad
     sx = inv[0, 0] * x + inv[0, 1] * y + inv[0, 2] * z
     sy = inv[1, 0] * x + inv[1, 1] * y + inv[1, 2] * z
     sz = inv[2, 0] * x + inv[2, 1] * y + inv[2, 2] * z
     b, s, gx, gy = tap(kind, basis, rx, ry, h, w, lw, lh, offsets, sx, sy, sz, 0)
-    w00, w10, w01, w11, ws = bilinear(weight, b, s, gx, gy)
+    if all_valid:
+        w00, w10, w01, w11 = (1.0 - gx) * (1.0 - gy), gx * (1.0 - gy), (1.0 - gx) * gy, gx * gy
+        ws = 1.0
+    else:
+        w00, w10, w01, w11, ws = bilinear(weight, b, s, gx, gy)
     if ws <= 0.0:
         return 0.0, 0.0, 0.0
     grey = values.shape[1] < 3

@@ -98,6 +98,7 @@ class EnvSampler:
         self._rad = (
             rs.build_pyramid(env.faces, env.projection, 1),
             lay.weight,
+            lay.all_valid,
             kind,
             basis,
             rx,
