@@ -13,7 +13,11 @@ reuse — and ``L`` the map's seam-aware bilinear radiance (what
 :meth:`EnvMap.sample` returns).  Each sample takes one direction from the
 environment (:class:`EnvSampler`, luminance importance sampling) and one from
 the BRDF (cosine lobe or GGX visible normals) and combines them with the
-power heuristic; see :func:`lightprobe.kernels.reference.shade`.
+power heuristic; see :func:`lightprobe.kernels.reference.shade`.  The sample
+points of each shading point are a randomly shifted R2 / R3 Kronecker
+sequence (:mod:`lightprobe.kernels.reference`): unbiased like independent
+samples, with much less error on smooth lighting (under a 9-coefficient SH
+environment, 0.03 % instead of 0.8 % worst-case at 16 384 samples).
 
 References
 ----------
@@ -24,6 +28,7 @@ Area Lights"*: piecewise-constant 2D distributions of an environment map.
 Microfacet-Based BRDFs"*: height-correlated Smith masking.
 *Veach 1997, "Robust Monte Carlo Methods for Light Transport Simulation"*,
 chapter 9: multiple importance sampling, the power heuristic.
+*Roberts 2018, "The Unreasonable Effectiveness of Quasirandom Sequences"*.
 """
 
 from __future__ import annotations
@@ -58,7 +63,9 @@ class EnvSampler:
     ``Y`` the texel's average of the bilinearly interpolated luminance
     (clipped at 0), not its centre value: radiance is looked up bilinearly, so
     a one-texel sun also lights half of each neighbour, and the pdf must
-    follow it there or those samples would carry huge weights.  (The PBR book
+    follow it there or those samples would carry huge weights (for a map
+    converted to the table, the table's interpolation stands in for the
+    map's).  (The PBR book
     samples uniformly in ``(u, v)`` inside the texel and divides by ``sin θ``;
     uniform in ``cos θ`` keeps the pdf constant over a texel.)  Radiance
     itself is read from the original map, bilinearly, as
@@ -116,14 +123,12 @@ class EnvSampler:
             size = min(env.size if env.projection == ll else env.matched_size(ll), MAX_TABLE_SIZE)
         table = env.to(ll, size, frame=env.frame)
         y = _texel_average(np.maximum(luminance(table.faces[0]).astype(np.float64), 0.0))
-        th, tw = y.shape
+        th = y.shape[0]
         energy = y * table.solid_angles()[0]
         #: ``∫ Y dω`` of the table; 0 for a black map (then only BRDF sampling is used).
         self.total = float(energy.sum())
         rows = energy.sum(axis=1)
-        cond = np.empty((th, tw + 1))
-        for r in range(th):
-            cond[r] = _cdf(energy[r] if rows[r] > 0 else np.ones(tw))
+        cond = _cdf(np.where(rows[:, None] > 0, energy, 1.0))  # empty rows: never chosen
         self._light = (
             _cdf(rows if self.total > 0 else np.ones(th)),
             cond.ravel(),
@@ -179,10 +184,11 @@ def _texel_average(y: np.ndarray) -> np.ndarray:
 
 
 def _cdf(p: np.ndarray) -> np.ndarray:
-    """Normalised running sum ``[0, p0, p0 + p1, ..., 1]``, the last entry exactly 1."""
-    c = np.concatenate([[0.0], np.cumsum(p)])
-    c /= c[-1]
-    c[-1] = 1.0
+    """Normalised running sums ``[0, p0, p0 + p1, ..., 1]`` along the last axis
+    (the last entry exactly 1)."""
+    c = np.concatenate([np.zeros(p.shape[:-1] + (1,)), np.cumsum(p, axis=-1)], axis=-1)
+    c /= c[..., -1:]
+    c[..., -1] = 1.0
     return c
 
 
