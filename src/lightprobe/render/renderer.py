@@ -174,6 +174,7 @@ def _shade(world: World, frag, objs, envs, camera, shading, reference, seed) -> 
             normal[sel] = perturb(item.normal_map, normal[sel], tangent[sel], uv[sel])
     view = eye - pos
     view /= np.linalg.norm(view, axis=1, keepdims=True)
+    normal[np.sum(normal * view, axis=1) < 0] *= -1  # two-sided
     for env, idx in _groups(envs):
         sel = np.isin(frag.obj, idx)
         if reference:
@@ -194,24 +195,28 @@ def _groups(envs: list[Lighting]):
 
 
 def _reference(env: Lighting, normal, view, mat_id, materials, spp, seed) -> np.ndarray:
-    """Monte Carlo radiance of the split-sum materials, the mirror's exact delta."""
-    try:
-        from .reference import shade_reference
-    except ImportError:
-        raise LightprobeError(
-            "--reference needs lightprobe.render.reference, which this build lacks"
-        ) from None
+    """Monte Carlo radiance of the split-sum and diffuse materials (the same BRDF
+    as the split sum; diffuse without its GGX term); the mirror's exact delta."""
+    from .reference import shade_reference
+
     out = env.shade(normal, view, mat_id, materials)
-    mc = np.array([m.kind != "mirror" for m in materials])[mat_id]
-    if not mc.any():
-        return out
-    m_ids = mat_id[mc]
-    base = np.array([m.base_color for m in materials])[m_ids]
-    metal = np.array([m.metallic if m.kind != "diffuse" else 0.0 for m in materials])[m_ids]
-    rough = np.array([m.roughness if m.kind != "diffuse" else 1.0 for m in materials])[m_ids]
-    f0 = np.array([m.f0_rgb() if m.kind != "diffuse" else np.zeros(3) for m in materials])[m_ids]
-    n, v = normal[mc], view[mc]
-    flip = np.sum(n * v, axis=1) < 0
-    n[flip] = -n[flip]
-    out[mc] = shade_reference(n, v, base, metal, rough, env.env, spp, seed=seed, f0=f0)
+    sampler = env.sampler
+    for specular in (True, False):
+        mc = np.array([m.split_sum if specular else m.kind == "diffuse" for m in materials])
+        sel = mc[mat_id]
+        if not sel.any():
+            continue
+        ids = mat_id[sel]
+        out[sel] = shade_reference(
+            normal[sel],
+            view[sel],
+            np.array([m.base_color for m in materials])[ids],
+            np.array([m.metallic if specular else 0.0 for m in materials])[ids],
+            np.array([m.roughness if specular else 1.0 for m in materials])[ids],
+            sampler,
+            spp,
+            seed=seed,
+            f0=np.array([m.f0_rgb() for m in materials])[ids] if specular else None,
+            specular=specular,
+        )
     return out

@@ -156,6 +156,13 @@ class Lighting:
         return np.ascontiguousarray(e[:, :3])
 
     @cached_property
+    def sampler(self):
+        """The Monte Carlo reference's importance sampler of this environment."""
+        from .reference import EnvSampler
+
+        return EnvSampler(self.env)
+
+    @cached_property
     def irradiance_map(self) -> tuple:
         e = irradiance(self.env, method="exact", size=32)
         return texture(e.faces, e.projection, e.frame)
