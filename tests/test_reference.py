@@ -5,7 +5,7 @@ by quadrature of the pdf, pbrt-v4 style), a float64 numpy BRDF written from
 the formulas, the DFG table's energy (furnace), the analytic irradiance of an
 SH-band-limited environment, float64 quadratures over the sphere, and the
 exact irradiance convolution of :mod:`lightprobe.lighting.irradiance` on a
-real map.
+real map, and Mitsuba 3 when it is installed.
 """
 
 import math
@@ -420,3 +420,59 @@ def test_non_finite_environment():
     pix[2, 3, 1] = np.inf
     with pytest.raises(LightprobeError, match="non-finite"):
         EnvSampler(lp.EnvMap.from_array(pix, "latlong"))
+
+
+def test_mitsuba_agrees(tmp_path):
+    """Mitsuba 3 (``direct`` integrator, MIS of emitter and BSDF samples) along a
+    radiance-meter ray per point: a Lambertian sphere and F = 1 GGX conductors
+    (Mitsuba's ``roughconductor`` with ``material = none`` is separable Smith)."""
+    mi = pytest.importorskip("mitsuba")
+    mi.set_variant("scalar_rgb")
+    env = lp.EnvMap.from_function(sky, "latlong", 256, 2)
+    path = tmp_path / "env.exr"
+    lp.save(env, path, convention="mitsuba")
+    # The preset maps Mitsuba's image centre (+Z) onto ours (-Z); turning its
+    # envmap half a turn about Y makes Mitsuba's world directions ours.
+    emitter = {
+        "type": "envmap",
+        "filename": str(path),
+        "to_world": mi.ScalarTransform4f().rotate([0, 1, 0], 180),
+    }
+    rng = np.random.default_rng(9)
+    n = unit(rng.normal(size=(4, 3)))
+    v = unit(n + 0.8 * unit(rng.normal(size=(4, 3))))
+    cases = [
+        ({"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.8, 0.5, 0.3]}},
+         ([0.8, 0.5, 0.3], 0.0, 1.0), dict(specular=False)),
+        ({"type": "roughconductor", "material": "none", "distribution": "ggx", "alpha": 0.09},
+         ([1, 1, 1], 1.0, 0.3), dict(correlated=False, f0=[1, 1, 1])),
+        ({"type": "roughconductor", "material": "none", "distribution": "ggx", "alpha": 0.5},
+         ([1, 1, 1], 1.0, np.sqrt(0.5)), dict(correlated=False, f0=[1, 1, 1])),
+    ]  # fmt: skip
+    for bsdf, (base, metal, r), kw in cases:
+        theirs = []
+        for p, w in zip(n, v, strict=True):
+            scene = mi.load_dict(
+                {
+                    "type": "scene",
+                    "integrator": {"type": "direct"},
+                    "emitter": emitter,
+                    "ball": {"type": "sphere", "center": [0, 0, 0], "radius": 1.0, "bsdf": bsdf},
+                    "sensor": {
+                        "type": "radiancemeter",
+                        "origin": (p + 2 * w).tolist(),
+                        "direction": (-w).tolist(),
+                        "sampler": {"type": "independent", "sample_count": 1 << 17},
+                        "film": {
+                            "type": "hdrfilm",
+                            "width": 1,
+                            "height": 1,
+                            "rfilter": {"type": "box"},
+                            "pixel_format": "rgb",
+                        },
+                    },
+                }
+            )
+            theirs.append(np.array(mi.render(scene)).reshape(-1)[:3])
+        ours = shade_reference(n, v, base, metal, r, env, 16384, **kw)
+        np.testing.assert_allclose(ours, np.array(theirs), rtol=6e-3)
