@@ -87,8 +87,8 @@ def main() -> None:
         print(f"| prefilter (fis) | {1e3 * t_filter:.0f} | 1 |")
         cases = [
             ("KTX2 rgba16f", lambda: ktx2.write_ktx2(tmp / "a.ktx2", chain, "rgba16f")),
-            ("KTX2 rgba16f + zstd 10",
-             lambda: ktx2.write_ktx2(tmp / "a.ktx2", chain, "rgba16f", zstd=10)),
+            ("KTX2 rgba16f + zstd 5",
+             lambda: ktx2.write_ktx2(tmp / "a.ktx2", chain, "rgba16f", zstd=5)),
             ("KTX2 rg11b10f", lambda: ktx2.write_ktx2(tmp / "a.ktx2", chain, "rg11b10f")),
             ("KTX2 rgb9e5", lambda: ktx2.write_ktx2(tmp / "a.ktx2", chain, "rgb9e5")),
             ("KTX1 rg11b10f", lambda: ktx1.write_ktx1(tmp / "a.ktx", chain, "rg11b10f")),
