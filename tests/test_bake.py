@@ -210,3 +210,33 @@ def test_raw_mip_mapped_cube_exr_holds_every_level(bakes):
         px = oiio.ImageBuf(str(path), 0, k).get_pixels(oiio.FLOAT)
         n = level.shape[1]
         assert np.array_equal(_swap_openexr(px.reshape(6, n, n, -1)), level), k
+
+
+def readme_files() -> dict[str, list[str]]:
+    """The file names each preset's README row promises."""
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).parents[1] / "README.md").read_text()
+    rows = {}
+    for line in text.splitlines():
+        m = re.match(r"\| `(\w+)` \| (.*?) \| .* \|$", line)
+        if m and m.group(1) in PRESETS:
+            names = re.findall(
+                r"`((?:env|brdf)[\w./*]*\.(?:ktx2|ktx|dds|exr|hdr|json|png))`", m.group(2)
+            )
+            rows[m.group(1)] = names
+    return rows
+
+
+@pytest.mark.parametrize("name", list(PRESETS))
+def test_each_preset_writes_what_its_readme_entry_says(bakes, name):
+    import fnmatch
+
+    out, manifest = bakes[name]
+    promised = readme_files()[name]
+    assert promised, f"README has no file list for {name}"
+    listed = [f["file"] for f in manifest["files"]]
+    for pattern in promised:
+        pattern = pattern.replace("NN", "[0-9][0-9]")
+        assert fnmatch.filter(listed, pattern), f"{name}: README promises {pattern}"
