@@ -801,10 +801,19 @@ def speed(cases, tools, maps, repeats, tmp, log):
             np.save(p, native[t])
             inputs[(key, t)] = p
         r = {"warm": {}, "cold": None}
-        # lightprobe cold: every plan cache cleared (numba already compiled above).
+        # lightprobe cold: every plan cache cleared and the on-disk plan cache off
+        # (numba already compiled above), so the plan is built.
         lp_clear()
         gc.collect()
-        r["cold"], _ = now_ms(case_call("lp", case), native["lp"])
+        saved = os.environ.get("LIGHTPROBE_CACHE")
+        os.environ["LIGHTPROBE_CACHE"] = "off"
+        try:
+            r["cold"], _ = now_ms(case_call("lp", case), native["lp"])
+        finally:
+            os.environ.pop("LIGHTPROBE_CACHE")
+            if saved is not None:
+                os.environ["LIGHTPROBE_CACHE"] = saved
+        lp_clear()
         calls = {t: case_call(t, case) for t in ct}
         samples = {t: [] for t in ct}
         for t in ct:  # warm-up: peers build their own coordinate caches here

@@ -202,7 +202,12 @@ def texel_taps(src, dst, m, t, lv, kx, ky, lw, lh, offsets, base, pitch, fx, fy)
 
 @nb.njit(cache=True)
 def _merge(idx, w, n):
-    """Sort ``idx[:n]`` (carrying ``w``), sum duplicates; returns the new length."""
+    """Sort ``idx[:n]`` (carrying ``w > 0``), sum duplicates; returns the new length.
+
+    Few entries: insertion sort.  Many within a narrow index range (the
+    thousands of samples of a pole texel on a few source rows): a dense
+    accumulator over that range.  Otherwise a sort.
+    """
     if n <= 32:
         for i in range(1, n):
             a, b = idx[i], w[i]
@@ -212,6 +217,17 @@ def _merge(idx, w, n):
                 j -= 1
             idx[j + 1], w[j + 1] = a, b
     else:
+        lo, hi = idx[:n].min(), idx[:n].max()
+        if hi - lo < 4 * n:
+            acc = np.zeros(hi - lo + 1)
+            for i in range(n):
+                acc[idx[i] - lo] += w[i]
+            m = 0
+            for r in range(acc.size):
+                if acc[r] > 0.0:
+                    idx[m], w[m] = lo + r, acc[r]
+                    m += 1
+            return m
         order = np.argsort(idx[:n])
         si, sw_ = idx[:n][order], w[:n][order]
         idx[:n], w[:n] = si, sw_
@@ -317,13 +333,15 @@ def operator_rows(
     With ``fill`` false, ``ptr[t + 1]`` gets the number of entries of row
     ``t``; with ``fill`` true (``ptr`` then being their prefix sum), ``idx``
     gets flat source-texel indices (``(f * H + y) * W + x``, unpadded) and
-    ``w`` float32 weights.  Rows are dealt round-robin to the chunks, so the
-    few expensive ones (a lat-long pole) spread over the threads.
+    ``w`` float32 weights.  Blocks of rows are dealt round-robin to the
+    chunks, so the few expensive rows (a lat-long pole) spread over the
+    threads while neighbouring rows, which read neighbouring texels, stay
+    together.
     """
     _, _, _, _, _, sh, sw = src
     pyramid = (lw, lh, offsets, redirect, weight, area)
     n_rows = ptr.size - 1
-    chunks = 64
+    chunks, block = 64, 256
     cap = max(int(cnt.max()), 1) if cnt.size else 1
     for c in nb.prange(chunks):
         scratch = (
@@ -336,22 +354,27 @@ def operator_rows(
             np.empty(64, np.int64),
             np.empty(64, np.float64),
         )
-        for t in range(c, n_rows, chunks):
-            if cnt[t] == 0:
+        for b in range(c, (n_rows + block - 1) // block, chunks):
+            for t in range(b * block, min(n_rows, (b + 1) * block)):
+                if cnt[t] == 0:
+                    if not fill:
+                        ptr[t + 1] = 0
+                    continue
+                n, scratch = texel_row(src, dst, m, t, lev[t], nx[t], ny[t], pyramid, scratch)
                 if not fill:
-                    ptr[t + 1] = 0
-                continue
-            n, scratch = texel_row(src, dst, m, t, lev[t], nx[t], ny[t], pyramid, scratch)
-            if not fill:
-                ptr[t + 1] = n
-                continue
-            ri, rw = scratch[4], scratch[5]
-            k = ptr[t]
-            for i in range(n):
-                r = ri[i]
-                f, yy, xx = r // ((sh + 2) * (sw + 2)), (r // (sw + 2)) % (sh + 2), r % (sw + 2)
-                idx[k + i] = (f * sh + yy - 1) * sw + xx - 1
-                w[k + i] = rw[i]
+                    ptr[t + 1] = n
+                    continue
+                _store_row(scratch[4], scratch[5], n, ptr[t], sh, sw, idx, w)
+
+
+@nb.njit(cache=True, inline="always")
+def _store_row(ri, rw, n, k, sh, sw, idx, w):
+    """Padded level-0 indices ``ri[:n]`` as flat source indices into ``idx[k:]``."""
+    for i in range(n):
+        r = ri[i]
+        f, yy, xx = r // ((sh + 2) * (sw + 2)), (r // (sw + 2)) % (sh + 2), r % (sw + 2)
+        idx[k + i] = (f * sh + yy - 1) * sw + xx - 1
+        w[k + i] = rw[i]
 
 
 @nb.njit(parallel=True, cache=True)
