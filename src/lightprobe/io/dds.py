@@ -29,7 +29,7 @@ import numpy as np
 from ..errors import LightprobeError
 from .images import atomic_write
 from .pixelformats import find_format
-from .texture import Texture, as_levels, decode_level, read_bytes, resolve, unpack
+from .texture import Texture, as_levels, check_chain, decode_level, read_bytes, resolve, unpack
 
 MAGIC = b"DDS "
 DDSD_CAPS, DDSD_HEIGHT, DDSD_WIDTH, DDSD_PITCH = 0x1, 0x2, 0x4, 0x8
@@ -126,8 +126,7 @@ def read_dds(path: str | os.PathLike) -> Texture:
     if cube and (caps2 & DDSCAPS2_CUBEMAP_ALLFACES) != DDSCAPS2_CUBEMAP_ALLFACES:
         raise LightprobeError(f"{name}: partial cube maps are not supported")
     count = max(count, 1)
-    if count > max(width, height).bit_length():
-        raise LightprobeError(f"{name}: {count} levels is more than a {width}x{height} chain has")
+    check_chain(name, width, height, count)
     faces = 6 if cube else 1
     shapes = [(max(1, height >> k), max(1, width >> k)) for k in range(count)]
     pos = struct.calcsize(_HEADER)

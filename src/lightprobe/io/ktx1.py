@@ -28,7 +28,18 @@ import numpy as np
 from ..errors import LightprobeError
 from .images import atomic_write
 from .pixelformats import FORMATS
-from .texture import Texture, as_levels, decode_level, pad, read_bytes, resolve, unpack
+from .texture import (
+    Texture,
+    as_levels,
+    check_chain,
+    decode_level,
+    pack_key_values,
+    pad,
+    parse_key_values,
+    read_bytes,
+    resolve,
+    unpack,
+)
 
 IDENTIFIER = bytes([0xAB, 0x4B, 0x54, 0x58, 0x20, 0x31, 0x31, 0xBB, 0x0D, 0x0A, 0x1A, 0x0A])
 _ENDIAN = 0x04030201
@@ -66,11 +77,7 @@ def write_ktx1(
     faces, height, width = levels[0].shape[:3]
     internal, gl_format, gl_type = fmt.gl
     type_size = fmt.type_size
-    kvd = b""
-    for key, value in (metadata or {}).items():
-        value = value if isinstance(value, bytes) else str(value).encode() + b"\0"
-        kv = key.encode() + b"\0" + value
-        kvd += struct.pack("<I", len(kv)) + kv + b"\0" * pad(len(kv), 4)
+    kvd = pack_key_values(metadata or {})
     header = struct.pack(
         _HEADER,
         IDENTIFIER,
@@ -117,22 +124,9 @@ def read_ktx1(path: str | os.PathLike) -> Texture:
     if depth > 1 or layers > 0 or faces not in (1, 6):
         raise LightprobeError(f"{name}: only 2D textures and cube maps are supported")
     height, count = max(height, 1), max(count, 1)
-    if count > max(width, height).bit_length():
-        raise LightprobeError(f"{name}: {count} levels is more than a {width}x{height} chain has")
-    pos = struct.calcsize(_HEADER)
-    metadata = {}
-    end = pos + kv_len
-    while pos + 4 <= end:
-        (size,) = unpack("<I", data, pos, name)
-        kv = data[pos + 4 : pos + 4 + size]
-        if len(kv) < size or b"\0" not in kv:
-            raise LightprobeError(f"{name}: corrupt key/value data")
-        key, value = kv.split(b"\0", 1)
-        metadata[key.decode(errors="replace")] = (
-            value[:-1].decode(errors="replace") if value.endswith(b"\0") else value
-        )
-        pos += 4 + size + pad(size, 4)
-    pos = end
+    check_chain(name, width, height, count)
+    pos = struct.calcsize(_HEADER) + kv_len
+    metadata = parse_key_values(data[pos - kv_len : pos], name)
     levels = []
     for k in range(count):
         (image_size,) = unpack("<I", data, pos, f"{name} level {k}")

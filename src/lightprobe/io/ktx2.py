@@ -38,7 +38,18 @@ from .. import __version__
 from ..errors import LightprobeError
 from .images import atomic_write
 from .pixelformats import PixelFormat, find_format
-from .texture import Texture, as_levels, decode_level, pad, read_bytes, resolve, unpack
+from .texture import (
+    Texture,
+    as_levels,
+    check_chain,
+    decode_level,
+    pack_key_values,
+    pad,
+    parse_key_values,
+    read_bytes,
+    resolve,
+    unpack,
+)
 
 IDENTIFIER = bytes([0xAB, 0x4B, 0x54, 0x58, 0x20, 0x32, 0x30, 0xBB, 0x0D, 0x0A, 0x1A, 0x0A])
 SS_NONE, SS_ZSTD = 0, 2
@@ -91,17 +102,6 @@ def data_format_descriptor(fmt: PixelFormat, supercompressed: bool = False) -> b
     return struct.pack(f"<I{len(words)}I", 4 + 4 * len(words), *words)
 
 
-def _kvd(metadata: dict) -> bytes:
-    entries = {"KTXwriter": f"lightprobe {__version__}", **metadata}
-    out = b""
-    for key in sorted(entries, key=lambda k: k.encode()):
-        value = entries[key]
-        value = value if isinstance(value, bytes) else str(value).encode() + b"\0"
-        kv = key.encode() + b"\0" + value
-        out += struct.pack("<I", len(kv)) + kv + b"\0" * pad(len(kv), 4)
-    return out
-
-
 def write_ktx2(
     path: str | os.PathLike,
     levels,
@@ -149,7 +149,7 @@ def write_ktx2(
     faces, height, width = levels[0].shape[:3]
     n = len(levels)
     dfd = data_format_descriptor(fmt, zstd is not None)
-    kvd = _kvd(metadata or {})
+    kvd = pack_key_values({"KTXwriter": f"lightprobe {__version__}", **(metadata or {})})
     dfd_off = struct.calcsize(_HEADER) + 24 * n
     kvd_off = dfd_off + len(dfd)
     align = 1 if zstd is not None else int(np.lcm(fmt.texel_bytes, 4))
@@ -187,22 +187,6 @@ def write_ktx2(
     atomic_write(path, lambda tmp: Path(tmp).write_bytes(blob))
 
 
-def _parse_kvd(data: bytes, name: str) -> dict:
-    out, pos = {}, 0
-    while pos + 4 <= len(data):
-        (size,) = unpack("<I", data, pos, name)
-        kv = data[pos + 4 : pos + 4 + size]
-        if len(kv) < size or b"\0" not in kv:
-            raise LightprobeError(f"{name}: corrupt key/value data at byte {pos}")
-        key, value = kv.split(b"\0", 1)
-        try:
-            out[key.decode()] = value[:-1].decode() if value.endswith(b"\0") else value
-        except UnicodeDecodeError:
-            out[key.decode(errors="replace")] = value
-        pos += 4 + size + pad(size, 4)
-    return out
-
-
 def read_ktx2(path: str | os.PathLike) -> Texture:
     """Read a KTX2 cube map or 2D texture written in one of our formats."""
     name = str(path)
@@ -223,9 +207,8 @@ def read_ktx2(path: str | os.PathLike) -> Texture:
         raise LightprobeError(f"{name}: unsupported supercompression scheme {scheme}")
     height = max(height, 1)
     count = max(count, 1)
-    if count > max(width, height).bit_length():
-        raise LightprobeError(f"{name}: {count} levels is more than a {width}x{height} chain has")
-    metadata = _parse_kvd(data[kvd_off : kvd_off + kvd_len], name) if kvd_len else {}
+    check_chain(name, width, height, count)
+    metadata = parse_key_values(data[kvd_off : kvd_off + kvd_len], name)
     if dfd_off + dfd_len > len(data):
         raise LightprobeError(f"{name}: truncated (data format descriptor past the end)")
     levels = []

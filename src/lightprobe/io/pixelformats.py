@@ -102,8 +102,10 @@ def _bytes(words: np.ndarray) -> np.ndarray:
 
 
 def _words(data: np.ndarray, dtype: str, n: int) -> np.ndarray:
-    return np.ascontiguousarray(data).view(np.dtype(dtype).newbyteorder("<")).reshape(
-        data.shape[:-1] + (n,)
+    return (
+        np.ascontiguousarray(data)
+        .view(np.dtype(dtype).newbyteorder("<"))
+        .reshape(data.shape[:-1] + (n,))
     )
 
 

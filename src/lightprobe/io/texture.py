@@ -99,8 +99,6 @@ def resolve(fmt: str | PixelFormat) -> PixelFormat:
     return fmt if isinstance(fmt, PixelFormat) else get_format(fmt)
 
 
-
-
 def read_bytes(path) -> bytes:
     """The whole file, or one clear error naming it."""
     try:
@@ -128,4 +126,50 @@ def pad(n: int, align: int) -> int:
     return -n % align
 
 
-__all__ = ["Texture", "as_levels", "decode_level", "pad", "read_bytes", "resolve", "unpack"]
+def pack_key_values(entries: dict) -> bytes:
+    """KTX key/value data: per entry ``u32 size``, key NUL value, padded to 4;
+    keys sorted by their bytes (KTX2 requires it); str values get a NUL."""
+    out = b""
+    for key in sorted(entries, key=lambda k: k.encode()):
+        value = entries[key]
+        value = value if isinstance(value, bytes) else str(value).encode() + b"\0"
+        kv = key.encode() + b"\0" + value
+        out += struct.pack("<I", len(kv)) + kv + b"\0" * pad(len(kv), 4)
+    return out
+
+
+def parse_key_values(data: bytes, name: str) -> dict:
+    """The inverse of :func:`pack_key_values`; NUL-terminated UTF-8 values become str."""
+    out, pos = {}, 0
+    while pos + 4 <= len(data):
+        (size,) = unpack("<I", data, pos, name)
+        kv = data[pos + 4 : pos + 4 + size]
+        if len(kv) < size or b"\0" not in kv:
+            raise LightprobeError(f"{name}: corrupt key/value data at byte {pos}")
+        key, value = kv.split(b"\0", 1)
+        try:
+            out[key.decode()] = value[:-1].decode() if value.endswith(b"\0") else value
+        except UnicodeDecodeError:
+            out[key.decode(errors="replace")] = value
+        pos += 4 + size + pad(size, 4)
+    return out
+
+
+def check_chain(name: str, width: int, height: int, count: int) -> None:
+    """A file's level count must fit its size."""
+    if count > max(width, height).bit_length():
+        raise LightprobeError(f"{name}: {count} levels is more than a {width}x{height} chain has")
+
+
+__all__ = [
+    "Texture",
+    "as_levels",
+    "check_chain",
+    "decode_level",
+    "pack_key_values",
+    "pad",
+    "parse_key_values",
+    "read_bytes",
+    "resolve",
+    "unpack",
+]
