@@ -295,6 +295,8 @@ def shade(
         L_o ≈ (1/N) Σ_k [w_e f (n·l) L / p_e](l_e,k) + [w_b f (n·l) L / p_b](l_b,k)
 
     ``has_light`` false (a black map) drops the first term (``w_b = 1``).
+    Sample ``k`` of point ``i`` takes the ``k``-th R2 point (environment) and
+    R3 point (lobe choice, direction) of the shifts drawn for ``(seed, i)``.
     """
     for i in nb.prange(normal.shape[0]):
         nx, ny, nz = normal[i, 0], normal[i, 1], normal[i, 2]
@@ -323,8 +325,7 @@ def shade(
             e1, e2 = _step(e1, _R2A), _step(e2, _R2B)
             b0, b1, b2 = _step(b0, _R3A), _step(b1, _R3B), _step(b2, _R3C)
             if has_light:
-                u1, u2 = e1, e2
-                x, y, z, pe = light_sample(light, u1, u2)
+                x, y, z, pe = light_sample(light, e1, e2)
                 lx = x * tx + y * ty + z * tz
                 ly = x * bx + y * by + z * bz
                 lz = x * nx + y * ny + z * nz
