@@ -22,14 +22,21 @@ from __future__ import annotations
 
 import os
 import struct
-from pathlib import Path
 
 import numpy as np
 
 from ..errors import LightprobeError
-from .images import atomic_write
 from .pixelformats import find_format
-from .texture import Texture, as_levels, check_chain, decode_level, read_bytes, resolve, unpack
+from .texture import (
+    Texture,
+    as_levels,
+    check_chain,
+    decode_level,
+    read_bytes,
+    resolve,
+    unpack,
+    write_bytes,
+)
 
 MAGIC = b"DDS "
 DDSD_CAPS, DDSD_HEIGHT, DDSD_WIDTH, DDSD_PITCH = 0x1, 0x2, 0x4, 0x8
@@ -101,15 +108,13 @@ def write_dds(path: str | os.PathLike, levels, format: str = "rgba16f") -> None:
     enc = [fmt.encode(lv, f"{path} level {k}") for k, lv in enumerate(levels)]
     head = header(width, height, len(levels), faces == 6, fmt.dxgi, fmt.texel_bytes)
     blob = head + b"".join(e[f].tobytes() for f in range(faces) for e in enc)
-    atomic_write(path, lambda tmp: Path(tmp).write_bytes(blob))
+    write_bytes(path, blob)
 
 
 def read_dds(path: str | os.PathLike) -> Texture:
     """Read a DX10-header DDS cube map or 2D texture in one of our formats."""
     name = str(path)
-    data = read_bytes(path)
-    if data[:4] != MAGIC:
-        raise LightprobeError(f"{name}: not a DDS file (bad magic)")
+    data = read_bytes(path, MAGIC, "DDS")
     f = unpack(_HEADER, data, 0, name)
     size, height, width, count, pf_size, fourcc = f[1], f[3], f[4], f[7], f[19], f[21]
     caps2, dxgi, dim, misc, array = f[28], f[32], f[33], f[34], f[35]

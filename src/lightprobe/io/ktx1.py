@@ -21,12 +21,10 @@ from __future__ import annotations
 
 import os
 import struct
-from pathlib import Path
 
 import numpy as np
 
 from ..errors import LightprobeError
-from .images import atomic_write
 from .pixelformats import FORMATS
 from .texture import (
     Texture,
@@ -39,6 +37,7 @@ from .texture import (
     read_bytes,
     resolve,
     unpack,
+    write_bytes,
 )
 
 IDENTIFIER = bytes([0xAB, 0x4B, 0x54, 0x58, 0x20, 0x31, 0x31, 0xBB, 0x0D, 0x0A, 0x1A, 0x0A])
@@ -103,15 +102,13 @@ def write_ktx1(
         for fb in face_bytes:
             parts.append(fb + b"\0" * pad(len(fb), 4))
     blob = b"".join(parts)
-    atomic_write(path, lambda tmp: Path(tmp).write_bytes(blob))
+    write_bytes(path, blob)
 
 
 def read_ktx1(path: str | os.PathLike) -> Texture:
     """Read a KTX 1.1 cube map or 2D texture in one of our formats."""
     name = str(path)
-    data = read_bytes(path)
-    if data[:12] != IDENTIFIER:
-        raise LightprobeError(f"{name}: not a KTX 1.1 file (bad identifier)")
+    data = read_bytes(path, IDENTIFIER, "KTX 1.1")
     (_, endian, gl_type, _, gl_format, internal, _, width, height, depth, layers, faces, count,
      kv_len) = unpack(_HEADER, data, 0, name)  # fmt: skip
     if endian != _ENDIAN:

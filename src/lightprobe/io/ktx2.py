@@ -30,13 +30,11 @@ from __future__ import annotations
 
 import os
 import struct
-from pathlib import Path
 
 import numpy as np
 
 from .. import __version__
 from ..errors import LightprobeError
-from .images import atomic_write
 from .pixelformats import PixelFormat, find_format
 from .texture import (
     Texture,
@@ -49,6 +47,7 @@ from .texture import (
     read_bytes,
     resolve,
     unpack,
+    write_bytes,
 )
 
 IDENTIFIER = bytes([0xAB, 0x4B, 0x54, 0x58, 0x20, 0x32, 0x30, 0xBB, 0x0D, 0x0A, 0x1A, 0x0A])
@@ -184,15 +183,13 @@ def write_ktx2(
         struct.pack("<3Q", offsets[k], len(stored[k]), len(payloads[k])) for k in range(n)
     )
     blob = header + index + dfd + kvd + body
-    atomic_write(path, lambda tmp: Path(tmp).write_bytes(blob))
+    write_bytes(path, blob)
 
 
 def read_ktx2(path: str | os.PathLike) -> Texture:
     """Read a KTX2 cube map or 2D texture written in one of our formats."""
     name = str(path)
-    data = read_bytes(path)
-    if data[:12] != IDENTIFIER:
-        raise LightprobeError(f"{name}: not a KTX2 file (bad identifier)")
+    data = read_bytes(path, IDENTIFIER, "KTX2")
     (_, vk, _, width, height, depth, layers, faces, count, scheme, dfd_off, dfd_len, kvd_off,
      kvd_len, _, _) = unpack(_HEADER, data, 0, name)  # fmt: skip
     fmt = find_format("vk", vk)

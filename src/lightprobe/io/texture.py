@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LightprobeError
+from .images import atomic_write
 from .pixelformats import PixelFormat, get_format
 
 
@@ -99,16 +100,24 @@ def resolve(fmt: str | PixelFormat) -> PixelFormat:
     return fmt if isinstance(fmt, PixelFormat) else get_format(fmt)
 
 
-def read_bytes(path) -> bytes:
-    """The whole file, or one clear error naming it."""
+def write_bytes(path, blob: bytes) -> None:
+    """Write a container atomically (a temporary name, then rename)."""
+    atomic_write(path, lambda tmp: Path(tmp).write_bytes(blob))
+
+
+def read_bytes(path, magic: bytes = b"", kind: str = "") -> bytes:
+    """The whole file, or one clear error naming it; checks its leading ``magic``."""
     try:
-        return Path(path).read_bytes()
+        data = Path(path).read_bytes()
     except FileNotFoundError:
         raise LightprobeError(f"{path}: no such file") from None
     except IsADirectoryError:
         raise LightprobeError(f"{path}: is a directory") from None
     except OSError as e:
         raise LightprobeError(f"{path}: cannot read ({e.strerror})") from None
+    if data[: len(magic)] != magic:
+        raise LightprobeError(f"{path}: not a {kind} file (bad identifier)")
+    return data
 
 
 def unpack(layout: str, data: bytes, offset: int, what: str) -> tuple:
@@ -170,6 +179,7 @@ __all__ = [
     "pad",
     "parse_key_values",
     "read_bytes",
+    "write_bytes",
     "resolve",
     "unpack",
 ]
