@@ -1,7 +1,8 @@
 """``lightprobe demo``: the main job on the built-in sky, no input files.
 
 Generates the sky and the orientation pattern, converts both to every
-projection and cube layout, and writes a labelled contact sheet.
+projection and cube layout, renders environment-mapped objects under the sky
+(:mod:`lightprobe.render.showcase`), and writes a labelled contact sheet.
 """
 
 from __future__ import annotations
@@ -15,11 +16,14 @@ from PIL import Image, ImageDraw, ImageFont
 
 from .envmap import EnvMap
 from .generate import pattern, sky
+from .io.images import write_image
 from .io.layouts import LAYOUTS, faces_to_layout
 from .io.maps import save
 from .tonemap import linear_to_srgb, tonemap
 
 _PROJECTIONS = ("latlong", "cube", "sphere", "angular", "octahedral", "paraboloid")
+#: Exposure (stops) of the rendered objects on the sheet.
+_RENDER_EV = -4.5
 
 
 def _thumb(pixels: np.ndarray, height: int, exposure: float) -> Image.Image:
@@ -79,6 +83,16 @@ def run_demo(out: Path, size: int = 1024) -> Iterator[str]:
     for layout in (*LAYOUTS, "faces"):
         files = save(cube, out / f"pattern_{layout}.png", layout=layout, exposure=0.0)
         yield f"pattern cube as {layout} -> {', '.join(f.name for f in files)}"
+    from .render.showcase import showcase
+
+    t = time.perf_counter()
+    renders = []
+    for name, img in showcase(env.to("latlong", min(size, 1024))):
+        path = out / f"render_{name.replace(' + ', '_').replace(' ', '_')}.png"
+        write_image(path, img, exposure=_RENDER_EV)
+        renders.append((name, img, _RENDER_EV))
+    yield f"rendered {len(renders)} scenes under the sky in {time.perf_counter() - t:.1f} s"
+    rows.append(("render", renders))
     sheet = out / "contact_sheet.png"
     contact_sheet(rows, sheet)
     yield f"contact sheet -> {sheet} (total {time.perf_counter() - t0:.1f} s)"

@@ -207,6 +207,34 @@ def rasterize(scr, tri_obj, obj_sphere, obj_inv, cam, width, height, band, tri, 
                     b2[j, i] = l2 * w2 / iw
 
 
+@nb.njit(cache=True)
+def compact(tri):
+    """Covered samples ``(row, column, triangle)`` and their flat pixel indices,
+    then the uncovered ``(row, column)`` and theirs, in row-major order."""
+    h, w = tri.shape
+    n = 0
+    for j in range(h):
+        for i in range(w):
+            n += tri[j, i] >= 0
+    samples = np.empty((n, 3), np.int64)
+    pix = np.empty(n, np.int64)
+    bg = np.empty((h * w - n, 2), np.int64)
+    bg_pix = np.empty(h * w - n, np.int64)
+    a = b = 0
+    for j in range(h):
+        for i in range(w):
+            t = tri[j, i]
+            if t >= 0:
+                samples[a, 0], samples[a, 1], samples[a, 2] = j, i, t
+                pix[a] = j * w + i
+                a += 1
+            else:
+                bg[b, 0], bg[b, 1] = j, i
+                bg_pix[b] = j * w + i
+                b += 1
+    return samples, pix, bg, bg_pix
+
+
 @nb.njit(parallel=True, cache=True)
 def gbuffer(
     samples,
@@ -288,9 +316,9 @@ def gbuffer(
 
 
 @nb.njit(cache=True, inline="always")
-def lookup(tex, x, y, z, lod, out):
-    """Radiance along unit ``(x, y, z)`` from an environment texture at ``lod``
-    (bilinear within a level, linear between levels) into ``out (3,)``."""
+def lookup(tex, x, y, z, lod):
+    """Radiance ``(r, g, b)`` along unit ``(x, y, z)`` from an environment texture
+    at ``lod`` (bilinear within a level, linear between levels)."""
     values, weight, grid, lw, lh, offsets, nlev, frame_t = tex
     sk, sb, srx, sry, _, sh, sw = grid
     qx = frame_t[0, 0] * x + frame_t[0, 1] * y + frame_t[0, 2] * z
@@ -299,38 +327,36 @@ def lookup(tex, x, y, z, lod, out):
     lv = min(max(lod, 0.0), nlev - 1.0)
     l0 = int(lv)
     frac = lv - l0
-    for c in range(3):
-        out[c] = 0.0
+    c1 = min(1, values.shape[1] - 1)
+    c2 = min(2, values.shape[1] - 1)
+    r = g = b = 0.0
     for step in range(2):
         wl = 1.0 - frac if step == 0 else frac
         if wl == 0.0:
             continue
         lev = min(l0 + step, nlev - 1)
-        b, s, gx, gy = tap(sk, sb, srx, sry, sh, sw, lw, lh, offsets, qx, qy, qz, lev)
-        w00, w10, w01, w11, ws = bilinear(weight, b, s, gx, gy)
+        o, s, gx, gy = tap(sk, sb, srx, sry, sh, sw, lw, lh, offsets, qx, qy, qz, lev)
+        w00, w10, w01, w11, ws = bilinear(weight, o, s, gx, gy)
         if ws > 0.0:
             f = wl / ws
-            for c in range(3):
-                ch = min(c, values.shape[1] - 1)
-                out[c] += f * (
-                    w00 * values[b, ch]
-                    + w10 * values[b + 1, ch]
-                    + w01 * values[b + s, ch]
-                    + w11 * values[b + s + 1, ch]
-                )
+            w00, w10, w01, w11 = w00 * f, w10 * f, w01 * f, w11 * f
+            r += w00 * values[o, 0] + w10 * values[o + 1, 0]
+            r += w01 * values[o + s, 0] + w11 * values[o + s + 1, 0]
+            g += w00 * values[o, c1] + w10 * values[o + 1, c1]
+            g += w01 * values[o + s, c1] + w11 * values[o + s + 1, c1]
+            b += w00 * values[o, c2] + w10 * values[o + 1, c2]
+            b += w01 * values[o + s, c2] + w11 * values[o + s + 1, c2]
+    return r, g, b
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, fastmath=True)
 def skybox(lo, hi, samples, cam, width, height, tex, out):
     """Background: the environment along ``eye → pixel centre`` of samples
     ``lo:hi`` ``(row, column)`` (the direction of world position − camera)."""
     for s in range(lo, hi):
         dx, dy, dz = ray(cam, width, height, samples[s, 1] + 0.5, samples[s, 0] + 0.5)
         inv = 1.0 / math.sqrt(dx * dx + dy * dy + dz * dz)
-        rgb = np.empty(3)
-        lookup(tex, dx * inv, dy * inv, dz * inv, 0.0, rgb)
-        for c in range(3):
-            out[s, c] = rgb[c]
+        out[s, 0], out[s, 1], out[s, 2] = lookup(tex, dx * inv, dy * inv, dz * inv, 0.0)
 
 
 @nb.njit(cache=True, inline="always")
@@ -383,7 +409,7 @@ def _lut(lut, nov, rough):
     return a, b
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, fastmath=True)
 def shade(
     lo,
     hi,
@@ -414,6 +440,9 @@ def shade(
     convolved with the cosine), or the irradiance texture ``irr`` when
     ``use_irr``.  A normal facing away from the eye is flipped (two-sided).
     """
+    y = np.empty(9)
+    rgb = np.empty(3)
+    e = np.empty(3)
     for p in range(lo, hi):
         m = mats[mat_id[p]]
         kind = int(m[M_KIND])
@@ -423,9 +452,8 @@ def shade(
         if nov < 0.0:
             nx, ny, nz, nov = -nx, -ny, -nz, -nov
         rx, ry, rz = 2.0 * nov * nx - vx, 2.0 * nov * ny - vy, 2.0 * nov * nz - vz
-        rgb = np.empty(3)
         if kind == MIRROR:
-            lookup(sharp, rx, ry, rz, 0.0, rgb)
+            rgb[0], rgb[1], rgb[2] = lookup(sharp, rx, ry, rz, 0.0)
             mode = int(m[M_FRESNEL])
             for c in range(3):
                 if mode == F_NONE:
@@ -439,12 +467,11 @@ def shade(
                     fr = fresnel_conductor(nov, m[M_ETA + c], m[M_K + c])
                 out[p, c] = fr * m[M_TINT + c] * rgb[c]
             continue
-        e = np.zeros(3)
+        e[0] = e[1] = e[2] = 0.0
         if kind == DIFFUSE or m[M_METAL] < 1.0:
             if use_irr:
-                lookup(irr, nx, ny, nz, 0.0, e)
+                e[0], e[1], e[2] = lookup(irr, nx, ny, nz, 0.0)
             else:
-                y = np.empty(9)
                 sh_eval(nx, ny, nz, 3, sh_norm, y)
                 for c in range(3):
                     acc = 0.0
@@ -456,7 +483,7 @@ def shade(
                 out[p, c] = m[M_BASE + c] * e[c] / math.pi
             continue
         rough = m[M_ROUGH]
-        lookup(glossy, rx, ry, rz, rough * rough_scale, rgb)
+        rgb[0], rgb[1], rgb[2] = lookup(glossy, rx, ry, rz, rough * rough_scale)
         a, b = _lut(lut, max(nov, 1e-4), rough)
         metal = m[M_METAL]
         for c in range(3):

@@ -59,8 +59,10 @@ class Fragments:
     height: int
     cam: np.ndarray
     samples: np.ndarray
+    pix: np.ndarray  # (P,) flat pixel index of each sample
     obj: np.ndarray
     background: np.ndarray  # (Q, 2) rows, columns of uncovered samples
+    bg_pix: np.ndarray
     tri_src: np.ndarray
     corner_bar: np.ndarray
     tri_obj: np.ndarray
@@ -134,20 +136,19 @@ def rasterize(world: World, camera: Camera, width: int, height: int) -> Fragment
     tri_obj = world.face_obj[src]
     cam = camera.ray_table(aspect)
     tri = np.full((height, width), -1, np.int64)
-    b1 = np.zeros((height, width))
-    b2 = np.zeros((height, width))
+    b1 = np.empty((height, width), np.float32)
+    b2 = np.empty((height, width), np.float32)
     kr.rasterize(scr, tri_obj, world.sphere, world.inv, cam, width, height, BAND, tri, b1, b2)
-    rows, cols = np.nonzero(tri >= 0)
-    t = tri[rows, cols]
-    samples = np.stack([rows, cols, t], 1)
-    br, bc = np.nonzero(tri < 0)
+    samples, pix, bg, bg_pix = kr.compact(tri)
     return Fragments(
         width,
         height,
         cam,
         samples,
-        tri_obj[t],
-        np.stack([br, bc], 1),
+        pix,
+        tri_obj[samples[:, 2]],
+        bg,
+        bg_pix,
         src,
         bar,
         tri_obj,

@@ -132,8 +132,7 @@ def draw(
     """One sample per pixel of ``camera``'s view, each object lit by ``envs[i]``
     (object ``skip`` left out), ``(H, W, 3)`` float32."""
     keep = [i for i in range(len(scene.objects)) if i != skip]
-    image = np.zeros((height, width, 3), np.float32)
-    frag = None
+    image = np.empty((height * width, 3), np.float32)
     if keep:
         objs = [scene.objects[i] for i in keep]
         world = vertex_stage([Placed(o.mesh, o.matrix) for o in objs])
@@ -141,17 +140,17 @@ def draw(
         colour = _shade(
             world, frag, objs, [envs[i] for i in keep], camera, shading, reference, seed
         )
-        image[frag.samples[:, 0], frag.samples[:, 1]] = colour
-        bg = frag.background
+        image[frag.pix] = colour
+        bg, bg_pix = frag.background, frag.bg_pix
     else:
-        rows, cols = np.nonzero(np.ones((height, width), bool))
-        bg = np.stack([rows, cols], 1)
+        rows, cols = np.divmod(np.arange(height * width), width)
+        bg, bg_pix = np.stack([rows, cols], 1), np.arange(height * width)
     if scene.background is None:
         cam = camera.ray_table(width / height)
-        image[bg[:, 0], bg[:, 1]] = scene.lighting.background(bg, cam, width, height)
+        image[bg_pix] = scene.lighting.background(bg, cam, width, height)
     else:
-        image[bg[:, 0], bg[:, 1]] = np.asarray(scene.background, np.float32)
-    return image
+        image[bg_pix] = np.asarray(scene.background, np.float32)
+    return image.reshape(height, width, 3)
 
 
 def _shade(world: World, frag, objs, envs, camera, shading, reference, seed) -> np.ndarray:
