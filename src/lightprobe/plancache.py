@@ -1,7 +1,7 @@
 """Plans kept on disk between processes, so a repeated conversion skips building one.
 
 A plan (see :mod:`lightprobe.resample`) depends only on geometry, and for a
-2k lat-long to a 512 cube it takes about a second to build and ~90 MB to
+2k lat-long to a 512 cube it takes seconds to build and ~90 MB to
 keep.  Like numba's compiled kernels, plans are cached on disk: one folder
 of ``.npy`` files per plan, memory-mapped on load, under
 ``$LIGHTPROBE_CACHE`` (default ``~/.cache/lightprobe/plans``; ``off``
@@ -35,11 +35,17 @@ def cache_dir() -> Path | None:
 
 
 def _code_digest() -> str:
-    """Digest of the code a plan comes from: a changed algorithm never reads old plans."""
+    """Digest of the code a plan comes from: a changed algorithm never reads old plans.
+
+    Only the files the plan builder runs are hashed, so edits elsewhere in the
+    kernels (lighting, rendering) keep the cached plans valid.
+    """
     here = Path(__file__).parent
     files = [
         here / "resample.py",
-        *sorted((here / "kernels").glob("*.py")),
+        here / "kernels" / "plan.py",
+        here / "kernels" / "projections.py",
+        here / "kernels" / "resample.py",
         *sorted((here / "projections").glob("*.py")),
     ]
     h = hashlib.sha1()
