@@ -239,13 +239,13 @@ def _build_plan(src, src_shape, dst, dst_shape, mkey, kmax) -> Plan:
     lw, lh, offsets = _level_tables(src_shape)
     sg, dg = grid(src, src_shape), grid(dst, dst_shape)
     dst_area = np.ascontiguousarray(dst.solid_angles(dst_shape).ravel())
-    lev, nx, ny, cnt = (np.zeros(n_tex, np.int64) for _ in range(4))
+    lev, nx, ny, cnt = (np.zeros(n_tex, np.int32) for _ in range(4))
     kp.sample_counts(
         sg, dg, m, dst_area, 4, float(kmax), float(_NMAX), _SLACK, nlev, lev, nx, ny, cnt
     )
     levels = int(lev[cnt > 0].max(initial=0)) + 1
     lay = source_layout(src, src_shape, levels)
-    redirect = np.arange(lay.total, dtype=np.int64)
+    redirect = np.arange(lay.total, dtype=np.int32)
     for dst_i, src_i in lay.fills:
         redirect[dst_i] = src_i
     ptr = np.zeros(n_tex + 1, np.int64)
