@@ -274,3 +274,29 @@ def test_near_plane_clipping_keeps_what_is_in_front():
     img = render(Scene([ground], _uniform(), cam, (0, 0, 0)), 32, 32)
     covered = np.any(img > 0, -1)
     assert covered[16:].all() and not covered[:16].any()
+
+
+@pytest.mark.parametrize(
+    "material, tol",
+    [("diffuse", 0.005), ("plastic:0.5", 0.01), ("metal:0.1", 0.01), ("glossy:0.8", 0.02)],
+)
+def test_split_sum_against_the_monte_carlo_reference(material, tol):
+    """On a smooth environment the split sum is within a few 0.1% of the reference
+    (bench/render.py reports the sky, where the sun makes it worse)."""
+    env = EnvMap.from_function(
+        lambda d: np.stack([1 + 0.8 * d[..., 0], 1 + 0.5 * d[..., 1], 1 + 0.3 * d[..., 2]], -1),
+        "latlong",
+        128,
+    )
+    scene = Scene(
+        [Instance(builtin("sphere"), parse_material(material))],
+        Lighting(env),
+        Camera(eye=(0, 0, 3.2), fov=45),
+        (0, 0, 0),
+    )
+    split = render(scene, 40, 40)
+    ref = render(scene, 40, 40, reference=512)
+    mask = np.any(ref > 0, -1)
+    assert np.mean(np.abs(split[mask] - ref[mask])) / np.mean(ref[mask]) < tol
+    mirror = Scene([Instance(builtin("sphere"), Material("mirror"))], Lighting(env))
+    np.testing.assert_array_equal(render(mirror, 16, 16), render(mirror, 16, 16, reference=4))

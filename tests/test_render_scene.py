@@ -238,3 +238,24 @@ def test_cli_render_errors_are_one_line(tmp_path, capsys, monkeypatch, args, msg
     assert rc == 1 and msg in err and "Traceback" not in err, err
     assert err.count("lightprobe: error:") == 1
     assert not (tmp_path / "o.png").exists()
+
+
+def test_cli_reports_split_sum_against_reference(tmp_path, capsys):
+    from lightprobe.cli import main
+
+    out = tmp_path / "ref.exr"
+    rc = main(
+        [
+            "render",
+            "sky",
+            str(out),
+            "--size",
+            "24x24",
+            "--material",
+            "plastic:0.4",
+            "--reference",
+            "16",
+        ]
+    )
+    err = capsys.readouterr().err
+    assert rc == 0 and "split sum vs reference (16 spp)" in err and out.exists()

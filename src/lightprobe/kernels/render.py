@@ -432,8 +432,11 @@ def shade(
     texture tuples cannot enter a parallel loop).
 
     - mirror: ``F(θ) tint L(r)``, ``r = 2(n·v)n − v``, ``cos θ = n·v``;
-    - split sum: ``L̃(r, ρ) (F0 A + B) + (1 − m) base E(n)/π`` with ``L̃`` the
-      prefiltered chain at ``lod = ρ rough_scale`` and ``(A, B)`` the DFG table;
+    - split sum: ``L̃(d, ρ) (F0 A + B) + (1 − m) base E(n)/π`` with ``L̃`` the
+      prefiltered chain at ``lod = ρ (2 − ρ) rough_scale`` (Filament's schedule),
+      ``(A, B)`` the DFG table, and ``d`` the lobe's dominant direction
+      ``normalize(mix(n, r, (1 − α)(√(1 − α) + α)))``, α = ρ² (*Lagarde & de
+      Rousiers 2014, "Moving Frostbite to Physically Based Rendering"*);
     - diffuse: ``base E(n)/π``.
 
     ``E`` is the irradiance from nine SH coefficients ``irr_sh`` (already
@@ -483,7 +486,13 @@ def shade(
                 out[p, c] = m[M_BASE + c] * e[c] / math.pi
             continue
         rough = m[M_ROUGH]
-        rgb[0], rgb[1], rgb[2] = lookup(glossy, rx, ry, rz, rough * rough_scale)
+        # dominant direction of the lobe, pulled from r toward n as it widens
+        al = rough * rough
+        k = (1.0 - al) * (math.sqrt(1.0 - al) + al)
+        dx, dy, dz = nx + k * (rx - nx), ny + k * (ry - ny), nz + k * (rz - nz)
+        inv = 1.0 / math.sqrt(dx * dx + dy * dy + dz * dz)
+        lod = rough * (2.0 - rough) * rough_scale
+        rgb[0], rgb[1], rgb[2] = lookup(glossy, dx * inv, dy * inv, dz * inv, lod)
         a, b = _lut(lut, max(nov, 1e-4), rough)
         metal = m[M_METAL]
         for c in range(3):

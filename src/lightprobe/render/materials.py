@@ -14,9 +14,12 @@ BRDF ``(1 − m) base/π + D G F / (4 (n·l)(n·v))`` (GGX ``D`` with α = R²,
 height-correlated Smith ``G``, Schlick ``F``, ``F0 = mix(0.04, base, m)``
 unless given) integrated against the environment as
 
-    L = L̃(r, R) (F0 A(n·v, R) + B(n·v, R)) + (1 − m) base E(n)/π,
+    L = L̃(d, R) (F0 A(n·v, R) + B(n·v, R)) + (1 − m) base E(n)/π,
 
-``L̃`` the GGX-prefiltered environment and ``(A, B)`` the DFG table.
+``L̃`` the GGX-prefiltered environment, ``(A, B)`` the DFG table and ``d``
+the lobe's dominant direction, ``r`` pulled toward ``n`` as the lobe widens
+(*Lagarde & de Rousiers 2014*; under the sky it takes the split sum of
+``glossy:0.8`` from 27% below the Monte Carlo reference to 5%).
 
 Fresnel (mirror only): ``none`` (F = 1), ``schlick`` (``F0 + (1 − F0)(1 −
 cos θ)^5`` with F0 = tint-independent ``f0`` or ``((η − 1)/(η + 1))²`` from

@@ -7,8 +7,9 @@ each once and only when a material needs it:
   seam-filled (:func:`lightprobe.resample.build_pyramid`): the skybox and
   mirror lookups, seam-aware bilinear;
 - ``glossy``: the GGX-prefiltered cube mip chain
-  (:func:`lightprobe.lighting.prefilter.prefilter`, roughness ``l/(L − 1)``
-  at level ``l``) packed as one pyramid, so a lookup at ``lod = R (L − 1)``
+  (:func:`lightprobe.lighting.prefilter.prefilter`, Filament's schedule:
+  roughness ``1 − sqrt(1 − l/(L − 1))`` at level ``l``, denser where the lobe
+  is narrow) packed as one pyramid, so a lookup at ``lod = (L − 1) R (2 − R)``
   is trilinear between the two levels around roughness R;
 - ``sh``: the irradiance SH (*Ramamoorthi & Hanrahan 2001*, auto-windowed
   against ringing), or ``irradiance="exact"``: the brute-force irradiance
@@ -101,7 +102,7 @@ class Lighting:
     glossy_size : int
         Face edge of the prefiltered chain's level 0 (a power of two).
     glossy_levels : int
-        Levels of the chain, roughness ``l/(levels − 1)``.
+        Levels of the chain (roughness by Filament's schedule).
     samples : int
         Prefilter samples per texel at level 1.
     irradiance_method : {'sh', 'exact'}
@@ -137,12 +138,11 @@ class Lighting:
 
     @cached_property
     def glossy(self) -> tuple:
-        rough = list(np.linspace(0.0, 1.0, self.glossy_levels))
         maps, _ = prefilter(
             self.env,
             size=self.glossy_size,
             levels=self.glossy_levels,
-            roughness=rough,
+            schedule="filament",
             samples=self.samples,
         )
         return chain_texture(maps)
