@@ -94,7 +94,7 @@ class Plan:
     ``idx`` flat ``(f * H + y) * W + x`` source indices, sorted within a row.
     """
 
-    ptr: np.ndarray  # (T + 1,) int64
+    ptr: np.ndarray  # (T + 1,) int32 (int64 from 2^31 entries on)
     idx: np.ndarray  # (E,) int32
     w: np.ndarray  # (E,) float32
     src_area: np.ndarray  # (N,) float32 solid angle Ω_j of each source texel
@@ -254,6 +254,8 @@ def _build_plan(src, src_shape, dst, dst_shape, mkey, kmax) -> Plan:
     np.cumsum(ptr, out=ptr)
     idx, w = np.empty(int(ptr[-1]), np.int32), np.empty(int(ptr[-1]), np.float32)
     kp.operator_rows(*args, ptr, idx, w, True)
+    if ptr[-1] < 2**31:
+        ptr = ptr.astype(np.int32)
     src_area = np.ascontiguousarray(src.solid_angles(src_shape).ravel())
     full = all(abs(float(np.sum(a)) - 4 * np.pi) < 1e-6 for a in (src_area, dst_area))
     colw = kr.column_sums(ptr, idx, w, dst_area, src_area.size)
