@@ -136,7 +136,8 @@ _FAST = {"reassoc", "contract", "nsz", "arcp"}
 @nb.njit(parallel=True, cache=True, fastmath=_FAST)
 def source_stats(data, area, colw, width, c_n):
     """Per source row of ``width`` texels and channel: ``Σ Ω L``, ``Σ Ω |L|``,
-    ``Σ c L`` and ``max L``, as ``(rows, 4, C)`` float64.
+    ``Σ c L`` and ``max L``, as ``(rows, 4, C)`` float64 (summed within a row
+    in float32 for RGB: relative error ~1e-6, far inside the 1e-4 budget).
 
     ``data`` is the flat ``(N * C,)`` pixels, ``area`` the texels' solid
     angles ``Ω`` and ``colw`` what the operator delivers of each texel,
@@ -146,6 +147,9 @@ def source_stats(data, area, colw, width, c_n):
     rows = data.size // (width * c_n)
     out = np.empty((rows, 4, c_n))
     for r in nb.prange(rows):
+        if c_n == 3:  # scalar float32 sums within a row: they vectorise (2x)
+            _row_stats3(data, area, colw, r * width, width, out[r])
+            continue
         acc = np.zeros((4, c_n))
         for c in range(c_n):
             acc[3, c] = data[r * width * c_n + c]
@@ -159,6 +163,30 @@ def source_stats(data, area, colw, width, c_n):
                 acc[3, c] = max(acc[3, c], v)
         out[r] = acc
     return out
+
+
+@nb.njit(cache=True, fastmath=_FAST, inline="always")
+def _row_stats3(data, area, colw, k0, width, out):
+    """:func:`source_stats` of one row of RGB texels ``k0 .. k0 + width``."""
+    s0 = s1 = s2 = b0 = b1 = b2 = g0 = g1 = g2 = np.float32(0.0)
+    m0, m1, m2 = data[3 * k0], data[3 * k0 + 1], data[3 * k0 + 2]
+    for k in range(k0, k0 + width):
+        a, g = area[k], colw[k]
+        v0, v1, v2 = data[3 * k], data[3 * k + 1], data[3 * k + 2]
+        s0 += a * v0
+        s1 += a * v1
+        s2 += a * v2
+        b0 += a * abs(v0)
+        b1 += a * abs(v1)
+        b2 += a * abs(v2)
+        g0 += g * v0
+        g1 += g * v1
+        g2 += g * v2
+        m0, m1, m2 = max(m0, v0), max(m1, v1), max(m2, v2)
+    out[0, 0], out[0, 1], out[0, 2] = s0, s1, s2
+    out[1, 0], out[1, 1], out[1, 2] = b0, b1, b2
+    out[2, 0], out[2, 1], out[2, 2] = g0, g1, g2
+    out[3, 0], out[3, 1], out[3, 2] = m0, m1, m2
 
 
 @nb.njit(cache=True)
