@@ -142,7 +142,9 @@ def rasterize(scr, tri_obj, obj_sphere, obj_inv, cam, width, height, band, tri, 
     (larger is nearer); the perspective-correct barycentrics are
     ``β_k = (λ_k / w_k) / Σ λ_j / w_j``.  Triangles of objects flagged in
     ``obj_sphere`` are a circumscribing shell of the unit sphere: a sample
-    they cover takes the exact ray-sphere hit, or nothing where the ray misses.
+    they cover takes the exact ray-sphere hit, or nothing where the ray misses;
+    seen from outside (``obj_sphere == 1``) the shell's back faces (positive
+    area with y down) are skipped, since the hit is always on the near side.
     """
     n_t = scr.shape[0]
     n_b = (height + band - 1) // band
@@ -183,6 +185,8 @@ def rasterize(scr, tri_obj, obj_sphere, obj_inv, cam, width, height, band, tri, 
             jb = min(int(math.ceil(max(y0, y1, y2) - 0.5)), r1 - 1)
             o = tri_obj[t]
             sphere = obj_sphere[o]
+            if sphere == 1 and area > 0.0:
+                continue  # the far side of a sphere's shell seen from outside
             for j in range(ja, jb + 1):
                 py = j + 0.5
                 for i in range(ia, ib + 1):
@@ -256,10 +260,13 @@ def gbuffer(
     height,
     out_pos,
     out_n,
+    out_v,
     out_uv,
     out_t,
 ):
-    """Fragment stage: world position, unit normal, uv and tangent of each sample.
+    """Fragment stage: world position, unit normal and view vector (toward the
+    eye), uv and tangent of each sample.  Normals facing away from the eye are
+    flipped: surfaces are two-sided.
 
     ``samples (P, 3)``: ``(row, column, clipped triangle)``; ``obj_mat`` and
     ``obj_inv`` are each object's world matrix and its inverse.  A sample's
@@ -311,15 +318,22 @@ def gbuffer(
             for c in range(3):
                 out_t[s, c] = w[0] * tan[v0, c] + w[1] * tan[v1, c] + w[2] * tan[v2, c]
             out_t[s, 3] = tan[v0, 3]
+        vx, vy, vz = eye[0] - out_pos[s, 0], eye[1] - out_pos[s, 1], eye[2] - out_pos[s, 2]
+        inv_v = 1.0 / max(math.sqrt(vx * vx + vy * vy + vz * vz), 1e-300)
+        out_v[s, 0], out_v[s, 1], out_v[s, 2] = vx * inv_v, vy * inv_v, vz * inv_v
         inv = 1.0 / max(math.sqrt(nx * nx + ny * ny + nz * nz), 1e-300)
+        if nx * vx + ny * vy + nz * vz < 0.0:
+            inv = -inv
         out_n[s, 0], out_n[s, 1], out_n[s, 2] = nx * inv, ny * inv, nz * inv
 
 
 @nb.njit(cache=True, inline="always")
 def lookup(tex, x, y, z, lod):
     """Radiance ``(r, g, b)`` along unit ``(x, y, z)`` from an environment texture
-    at ``lod`` (bilinear within a level, linear between levels)."""
-    values, weight, grid, lw, lh, offsets, nlev, frame_t = tex
+    at ``lod`` (bilinear within a level, linear between levels).  Texels of
+    weight 0 (outside a disc) drop out and the rest are renormalised, unless
+    the texture has none (``all_valid``)."""
+    values, weight, all_valid, grid, lw, lh, offsets, nlev, frame_t = tex
     sk, sb, srx, sry, _, sh, sw = grid
     qx = frame_t[0, 0] * x + frame_t[0, 1] * y + frame_t[0, 2] * z
     qy = frame_t[1, 0] * x + frame_t[1, 1] * y + frame_t[1, 2] * z
@@ -336,10 +350,15 @@ def lookup(tex, x, y, z, lod):
             continue
         lev = min(l0 + step, nlev - 1)
         o, s, gx, gy = tap(sk, sb, srx, sry, sh, sw, lw, lh, offsets, qx, qy, qz, lev)
-        w00, w10, w01, w11, ws = bilinear(weight, o, s, gx, gy)
+        if all_valid:
+            w00, w10 = (1.0 - gx) * (1.0 - gy) * wl, gx * (1.0 - gy) * wl
+            w01, w11, ws = (1.0 - gx) * gy * wl, gx * gy * wl, 1.0
+        else:
+            w00, w10, w01, w11, ws = bilinear(weight, o, s, gx, gy)
+            if ws > 0.0:
+                f = wl / ws
+                w00, w10, w01, w11 = w00 * f, w10 * f, w01 * f, w11 * f
         if ws > 0.0:
-            f = wl / ws
-            w00, w10, w01, w11 = w00 * f, w10 * f, w01 * f, w11 * f
             r += w00 * values[o, 0] + w10 * values[o + 1, 0]
             r += w01 * values[o + s, 0] + w11 * values[o + s + 1, 0]
             g += w00 * values[o, c1] + w10 * values[o + 1, c1]

@@ -138,7 +138,10 @@ def rasterize(world: World, camera: Camera, width: int, height: int) -> Fragment
     tri = np.full((height, width), -1, np.int64)
     b1 = np.empty((height, width), np.float32)
     b2 = np.empty((height, width), np.float32)
-    kr.rasterize(scr, tri_obj, world.sphere, world.inv, cam, width, height, BAND, tri, b1, b2)
+    eye = np.append(camera.eye, 1.0)
+    outside = np.einsum("oij,j->oi", world.inv, eye)[:, :3]
+    sphere = np.where(world.sphere, np.where(np.sum(outside**2, 1) > 1, 1, 2), 0)
+    kr.rasterize(scr, tri_obj, sphere, world.inv, cam, width, height, BAND, tri, b1, b2)
     samples, pix, bg, bg_pix = kr.compact(tri)
     return Fragments(
         width,
@@ -158,9 +161,10 @@ def rasterize(world: World, camera: Camera, width: int, height: int) -> Fragment
 
 
 def fragment_stage(world: World, frag: Fragments):
-    """Position, unit normal, uv and tangent ``(t, w)`` of every covered sample."""
+    """Position, unit normal, view vector, uv and tangent ``(t, w)`` of every
+    covered sample (normals flipped toward the eye)."""
     p = len(frag.samples)
-    out_pos, out_n = np.empty((p, 3)), np.empty((p, 3))
+    out_pos, out_n, out_v = np.empty((p, 3)), np.empty((p, 3)), np.empty((p, 3))
     out_uv, out_t = np.empty((p, 2)), np.empty((p, 4))
     if p:
         kr.gbuffer(
@@ -183,10 +187,11 @@ def fragment_stage(world: World, frag: Fragments):
             frag.height,
             out_pos,
             out_n,
+            out_v,
             out_uv,
             out_t,
         )
-    return out_pos, out_n, out_uv, out_t
+    return out_pos, out_n, out_v, out_uv, out_t
 
 
 def interpolate(world: World, frag: Fragments, values: np.ndarray) -> np.ndarray:

@@ -113,9 +113,10 @@ def render(
 
         envs = dynamic_lightings(scene, bounces, dynamic_size, shading)
     big = draw(scene, scene.camera, width * k, height * k, envs, shading, reference, seed)
-    return (
-        big.reshape(height, k, width, k, 3).mean(axis=(1, 3), dtype=np.float64).astype(np.float32)
-    )
+    if k == 1:
+        return big
+    box = big.reshape(height, k, width, k, 3).mean(axis=(1, 3), dtype=np.float64)
+    return box.astype(np.float32)
 
 
 def draw(
@@ -166,16 +167,14 @@ def _shade(world: World, frag, objs, envs, camera, shading, reference, seed) -> 
             sel = np.isin(world.vert_obj, idx)
             vcol[sel] = env.shade(world.nrm[sel], view[sel], world.vert_obj[sel], materials)
         return interpolate(world, frag, vcol).astype(np.float32)
-    pos, normal, uv, tangent = fragment_stage(world, frag)
+    _, normal, view, uv, tangent = fragment_stage(world, frag)
     for o, item in enumerate(objs):
         if item.normal_map is not None:
             sel = frag.obj == o
             normal[sel] = perturb(item.normal_map, normal[sel], tangent[sel], uv[sel])
-    view = eye - pos
-    view /= np.linalg.norm(view, axis=1, keepdims=True)
-    normal[np.sum(normal * view, axis=1) < 0] *= -1  # two-sided
-    for env, idx in _groups(envs):
-        sel = np.isin(frag.obj, idx)
+    groups = _groups(envs)
+    for env, idx in groups:
+        sel = slice(None) if len(groups) == 1 else np.isin(frag.obj, idx)
         if reference:
             out[sel] = _reference(
                 env, normal[sel], view[sel], frag.obj[sel], materials, reference, seed

@@ -38,23 +38,15 @@ from ..projections import get_projection
 from .materials import Material, material_table
 
 
-def texture(faces: np.ndarray, proj, frame: np.ndarray, levels: int = 1) -> tuple:
-    """The kernels' texture tuple of ``faces (F, H, W, C)`` (``levels`` > 1: the
-    faces' own box pyramid)."""
+def texture(faces: np.ndarray, proj, frame: np.ndarray) -> tuple:
+    """The kernels' texture tuple of ``faces (F, H, W, C)``: its padded,
+    seam-filled level 0 and how to address it."""
     shape = faces.shape[:3]
-    values = rs.build_pyramid(np.ascontiguousarray(faces, np.float32), proj, levels)
-    lay = rs.source_layout(proj, shape, levels)
+    values = rs.build_pyramid(np.ascontiguousarray(faces, np.float32), proj, 1)
+    lay = rs.source_layout(proj, shape, 1)
     lw, lh, offsets = rs._level_tables(shape)
-    return (
-        values,
-        lay.weight,
-        rs.grid(proj, shape),
-        lw,
-        lh,
-        offsets,
-        levels,
-        np.ascontiguousarray(np.asarray(frame, np.float64).T),
-    )
+    frame_t = np.ascontiguousarray(np.asarray(frame, np.float64).T)
+    return (values, lay.weight, lay.all_valid, rs.grid(proj, shape), lw, lh, offsets, 1, frame_t)
 
 
 def chain_texture(levels: list[EnvMap]) -> tuple:
@@ -73,7 +65,8 @@ def chain_texture(levels: list[EnvMap]) -> tuple:
         kres.scatter_level0(m.faces, inf, values, int(lay.offsets[lv]), h, w)
         kres.fill(values, *lay.fills[lv])
     lw, lh, offsets = rs._level_tables(shape)
-    return (values, lay.weight, rs.grid(cube, shape), lw, lh, offsets, len(levels), np.eye(3))
+    grid = rs.grid(cube, shape)
+    return (values, lay.weight, lay.all_valid, grid, lw, lh, offsets, len(levels), np.eye(3))
 
 
 def threads(kernel, n: int, *args) -> None:
@@ -171,9 +164,9 @@ class Lighting:
         self, normal: np.ndarray, view: np.ndarray, mat_id: np.ndarray, materials: list[Material]
     ) -> np.ndarray:
         """Outgoing radiance ``(P, 3)`` float32 of each point (unit normal and view)."""
-        out = np.zeros((len(normal), 3), np.float64)
+        out = np.zeros((len(normal), 3), np.float32)
         if len(normal) == 0:
-            return out.astype(np.float32)
+            return out
         used = {materials[i] for i in np.unique(mat_id)}
         sharp = self.sharp
         glossy = self.glossy if any(m.split_sum for m in used) else sharp
@@ -198,12 +191,12 @@ class Lighting:
             use_irr,
             out,
         )
-        return out.astype(np.float32)
+        return out
 
     def background(self, samples: np.ndarray, cam: np.ndarray, width: int, height: int):
         """The skybox: radiance ``(Q, 3)`` along the rays of background samples."""
-        out = np.zeros((len(samples), 3), np.float64)
+        out = np.zeros((len(samples), 3), np.float32)
         if len(samples):
             s = np.ascontiguousarray(samples, np.int64)
             threads(kr.skybox, len(s), s, cam, width, height, self.sharp, out)
-        return out.astype(np.float32)
+        return out
