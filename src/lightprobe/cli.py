@@ -587,6 +587,11 @@ def demo(out_dir, size):
         _ERR.print(line)
 
 
+from .cli_render import render  # noqa: E402  (it reuses the option bundles above)
+
+cli.add_command(render)
+
+
 def main(argv=None) -> int:
     """Entry point: run the CLI, turning user errors into one line and status 1."""
     try:
