@@ -87,7 +87,7 @@ def run_demo(out: Path, size: int = 1024) -> Iterator[str]:
 
     t = time.perf_counter()
     renders = []
-    for name, img in showcase(env.to("latlong", min(size, 1024))):
+    for name, img in showcase(env.to("latlong", min(size, 512))):
         path = out / f"render_{name.replace(' + ', '_').replace(' ', '_')}.png"
         write_image(path, img, exposure=_RENDER_EV)
         renders.append((name, img, _RENDER_EV))
