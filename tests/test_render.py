@@ -300,3 +300,11 @@ def test_split_sum_against_the_monte_carlo_reference(material, tol):
     assert np.mean(np.abs(split[mask] - ref[mask])) / np.mean(ref[mask]) < tol
     mirror = Scene([Instance(builtin("sphere"), Material("mirror"))], Lighting(env))
     np.testing.assert_array_equal(render(mirror, 16, 16), render(mirror, 16, 16, reference=4))
+
+
+def test_render_refuses_what_does_not_fit_in_memory():
+    scene = Scene([Instance(builtin("sphere"))], _uniform())
+    with pytest.raises(LightprobeError, match="smaller size"):
+        render(scene, 16384, 16384, spp=256)
+    with pytest.raises(LightprobeError, match="shading must be"):
+        render(scene, 8, 8, shading="flat")

@@ -5,7 +5,8 @@
 averaged by a box filter.  ``shading="pixel"`` evaluates every material
 term per sample; ``"vertex"`` evaluates it once per vertex (normal and view
 at the vertex) and interpolates the colour across each triangle (Gouraud),
-which is what makes coarse meshes look wrong under a mirror.  Objects marked
+which is what makes coarse meshes look wrong under a mirror (normal maps
+act per sample, so vertex shading ignores them).  Objects marked
 ``dynamic`` see the other objects through a cube map rendered from their
 centre (:mod:`lightprobe.render.dynamic`).
 """
@@ -17,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import LightprobeError
+from ..io.images import check_memory
 from .camera import Camera
 from .materials import Material
 from .mesh import Mesh
@@ -25,6 +27,8 @@ from .raster import Placed, World, fragment_stage, interpolate, rasterize, verte
 from .shading import Lighting
 
 SHADINGS = ("pixel", "vertex")
+#: Peak bytes per sample: depth, ids, barycentrics, G-buffer, colours.
+_BYTES_PER_SAMPLE = 200
 
 
 @dataclass(frozen=True, eq=False)
@@ -107,6 +111,11 @@ def render(
     if not isinstance(bounces, (int, np.integer)) or not 0 <= bounces <= 8:
         raise LightprobeError(f"--bounces must be 0..8, got {bounces!r}")
     k = check_spp(spp)
+    check_memory(
+        _BYTES_PER_SAMPLE * width * height * k * k,
+        what=f"rendering {width}x{height} at {spp} spp",
+        hint="choose a smaller size or fewer samples per pixel",
+    )
     envs = [scene.lighting] * len(scene.objects)
     if any(o.dynamic for o in scene.objects) and bounces > 0:
         from .dynamic import dynamic_lightings
