@@ -394,6 +394,16 @@ def test_sun_energy_stays_in_the_sun(src, n, dst):
     assert abs(e_out / e_in - 1) <= 1e-3
 
 
+def test_signed_zero_mean_map_is_not_rescaled():
+    """A signed map whose integral is ~0 (a direction encoding, not radiance) has no
+    meaningful energy ratio: the default must then equal the filter alone."""
+    env = EnvMap.from_function(lambda d: d, LatLong(), 256, supersample=2)
+    out = env.to(Cube(), 64).faces
+    raw = env.to(Cube(), 64, preserve_energy=False).faces
+    np.testing.assert_allclose(out, raw, atol=1e-5)
+    np.testing.assert_allclose(out, cube_dirs(64), atol=2e-3)
+
+
 def furnace_params():
     out = []
     for src, n, dst in PAIRS:

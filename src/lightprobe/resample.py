@@ -71,6 +71,9 @@ _NMAX = 65536
 _SLACK = 0.25
 #: Texels above this multiple of the mean |L| are resampled energy-exactly.
 _SPIKE = 16.0
+#: A channel whose ∫ L dω is below this fraction of ∫ |L| dω (signed data that
+#: cancels) has no meaningful energy ratio and is not rescaled.
+_CANCEL = 1e-3
 
 
 @dataclass(frozen=True, eq=False)
@@ -300,8 +303,9 @@ def resample(
             gain = np.where(c > 0, a / np.where(c > 0, c, 1.0) - 1.0, 0.0)
             delta = (excess * gain[:, None]).astype(np.float32)
             e_w = e_w + (c[:, None] * delta).sum(axis=0)
-        # What W leaves over smooth content (~1e-5) goes by one factor per channel.
-        ok = (e_in > 0) & (e_w > 0)
+        # What W leaves over smooth content (~1e-5) goes by one factor per channel,
+        # where the total is positive and not a cancellation (a signed map).
+        ok = (e_in > _CANCEL * e_abs) & (e_w > 0)
         scale = np.where(ok, e_in / np.where(ok, e_w, 1.0), 1.0).astype(np.float32)
     out = np.empty((p.ptr.size - 1, c_n), np.float32)
     kr.apply_operator(p.ptr, p.idx, p.w, flat, spk, delta, scale, out)
