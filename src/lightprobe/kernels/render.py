@@ -258,15 +258,15 @@ def gbuffer(
     cam,
     width,
     height,
-    out_pos,
+    tbn,
     out_n,
     out_v,
     out_uv,
     out_t,
 ):
-    """Fragment stage: world position, unit normal and view vector (toward the
-    eye), uv and tangent of each sample.  Normals facing away from the eye are
-    flipped: surfaces are two-sided.
+    """Fragment stage: unit normal and view vector (toward the eye) of each
+    sample and, with ``tbn``, its uv and tangent.  Normals facing away from the
+    eye are flipped: surfaces are two-sided.
 
     ``samples (P, 3)``: ``(row, column, clipped triangle)``; ``obj_mat`` and
     ``obj_inv`` are each object's world matrix and its inverse.  A sample's
@@ -282,43 +282,45 @@ def gbuffer(
         o = tri_obj[t]
         q1, q2 = b1[j, i], b2[j, i]
         q0 = 1.0 - q1 - q2
-        w = np.empty(3)
-        for c in range(3):
-            w[c] = q0 * corner_bar[t, 0, c] + q1 * corner_bar[t, 1, c] + q2 * corner_bar[t, 2, c]
+        w0 = q0 * corner_bar[t, 0, 0] + q1 * corner_bar[t, 1, 0] + q2 * corner_bar[t, 2, 0]
+        w1 = q0 * corner_bar[t, 0, 1] + q1 * corner_bar[t, 1, 1] + q2 * corner_bar[t, 2, 1]
+        w2 = q0 * corner_bar[t, 0, 2] + q1 * corner_bar[t, 1, 2] + q2 * corner_bar[t, 2, 2]
         v0, v1, v2 = faces[f, 0], faces[f, 1], faces[f, 2]
         if obj_sphere[o]:
             m = obj_inv[o]
             dx, dy, dz = ray(cam, width, height, i + 0.5, j + 0.5)
             th = _sphere_hit(m, eye, dx, dy, dz)
             wx, wy, wz = eye[0] + th * dx, eye[1] + th * dy, eye[2] + th * dz
-            out_pos[s, 0], out_pos[s, 1], out_pos[s, 2] = wx, wy, wz
             px = m[0, 0] * wx + m[0, 1] * wy + m[0, 2] * wz + m[0, 3]
             py = m[1, 0] * wx + m[1, 1] * wy + m[1, 2] * wz + m[1, 3]
             pz = m[2, 0] * wx + m[2, 1] * wy + m[2, 2] * wz + m[2, 3]
             nx = m[0, 0] * px + m[1, 0] * py + m[2, 0] * pz
             ny = m[0, 1] * px + m[1, 1] * py + m[2, 1] * pz
             nz = m[0, 2] * px + m[1, 2] * py + m[2, 2] * pz
-            rr = math.sqrt(px * px + pz * pz)
-            out_uv[s, 0] = math.atan2(px, -pz) / (2.0 * math.pi) + 0.5
-            out_uv[s, 1] = math.acos(min(max(py / math.sqrt(rr * rr + py * py), -1.0), 1.0))
-            out_uv[s, 1] /= math.pi
-            tx, tz = (-pz / rr, px / rr) if rr > 0.0 else (1.0, 0.0)
-            g = obj_mat[o]
-            for c in range(3):
-                out_t[s, c] = g[c, 0] * tx + g[c, 2] * tz
-            out_t[s, 3] = tan[v0, 3]
+            if tbn:
+                rr = math.sqrt(px * px + pz * pz)
+                out_uv[s, 0] = math.atan2(px, -pz) / (2.0 * math.pi) + 0.5
+                cos_t = py / math.sqrt(rr * rr + py * py)
+                out_uv[s, 1] = math.acos(min(max(cos_t, -1.0), 1.0)) / math.pi
+                tx, tz = (-pz / rr, px / rr) if rr > 0.0 else (1.0, 0.0)
+                g = obj_mat[o]
+                for c in range(3):
+                    out_t[s, c] = g[c, 0] * tx + g[c, 2] * tz
+                out_t[s, 3] = tan[v0, 3]
         else:
-            for c in range(3):
-                out_pos[s, c] = w[0] * pos[v0, c] + w[1] * pos[v1, c] + w[2] * pos[v2, c]
-            nx = w[0] * nrm[v0, 0] + w[1] * nrm[v1, 0] + w[2] * nrm[v2, 0]
-            ny = w[0] * nrm[v0, 1] + w[1] * nrm[v1, 1] + w[2] * nrm[v2, 1]
-            nz = w[0] * nrm[v0, 2] + w[1] * nrm[v1, 2] + w[2] * nrm[v2, 2]
-            for c in range(2):
-                out_uv[s, c] = w[0] * uv[v0, c] + w[1] * uv[v1, c] + w[2] * uv[v2, c]
-            for c in range(3):
-                out_t[s, c] = w[0] * tan[v0, c] + w[1] * tan[v1, c] + w[2] * tan[v2, c]
-            out_t[s, 3] = tan[v0, 3]
-        vx, vy, vz = eye[0] - out_pos[s, 0], eye[1] - out_pos[s, 1], eye[2] - out_pos[s, 2]
+            wx = w0 * pos[v0, 0] + w1 * pos[v1, 0] + w2 * pos[v2, 0]
+            wy = w0 * pos[v0, 1] + w1 * pos[v1, 1] + w2 * pos[v2, 1]
+            wz = w0 * pos[v0, 2] + w1 * pos[v1, 2] + w2 * pos[v2, 2]
+            nx = w0 * nrm[v0, 0] + w1 * nrm[v1, 0] + w2 * nrm[v2, 0]
+            ny = w0 * nrm[v0, 1] + w1 * nrm[v1, 1] + w2 * nrm[v2, 1]
+            nz = w0 * nrm[v0, 2] + w1 * nrm[v1, 2] + w2 * nrm[v2, 2]
+            if tbn:
+                for c in range(2):
+                    out_uv[s, c] = w0 * uv[v0, c] + w1 * uv[v1, c] + w2 * uv[v2, c]
+                for c in range(3):
+                    out_t[s, c] = w0 * tan[v0, c] + w1 * tan[v1, c] + w2 * tan[v2, c]
+                out_t[s, 3] = tan[v0, 3]
+        vx, vy, vz = eye[0] - wx, eye[1] - wy, eye[2] - wz
         inv_v = 1.0 / max(math.sqrt(vx * vx + vy * vy + vz * vz), 1e-300)
         out_v[s, 0], out_v[s, 1], out_v[s, 2] = vx * inv_v, vy * inv_v, vz * inv_v
         inv = 1.0 / max(math.sqrt(nx * nx + ny * ny + nz * nz), 1e-300)

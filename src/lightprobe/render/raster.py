@@ -160,12 +160,13 @@ def rasterize(world: World, camera: Camera, width: int, height: int) -> Fragment
     )
 
 
-def fragment_stage(world: World, frag: Fragments):
-    """Position, unit normal, view vector, uv and tangent ``(t, w)`` of every
-    covered sample (normals flipped toward the eye)."""
+def fragment_stage(world: World, frag: Fragments, tbn: bool = False):
+    """Unit normal and view vector of every covered sample (normals flipped
+    toward the eye), float32, and with ``tbn`` their uv and tangent ``(t, w)``."""
     p = len(frag.samples)
-    out_pos, out_n, out_v = np.empty((p, 3)), np.empty((p, 3)), np.empty((p, 3))
-    out_uv, out_t = np.empty((p, 2)), np.empty((p, 4))
+    out_n, out_v = np.empty((p, 3), np.float32), np.empty((p, 3), np.float32)
+    q = p if tbn else 0
+    out_uv, out_t = np.empty((q, 2), np.float32), np.empty((q, 4), np.float32)
     if p:
         kr.gbuffer(
             frag.samples,
@@ -185,13 +186,13 @@ def fragment_stage(world: World, frag: Fragments):
             frag.cam,
             frag.width,
             frag.height,
-            out_pos,
+            tbn,
             out_n,
             out_v,
             out_uv,
             out_t,
         )
-    return out_pos, out_n, out_v, out_uv, out_t
+    return out_n, out_v, out_uv, out_t
 
 
 def interpolate(world: World, frag: Fragments, values: np.ndarray) -> np.ndarray:

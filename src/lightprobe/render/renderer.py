@@ -176,7 +176,8 @@ def _shade(world: World, frag, objs, envs, camera, shading, reference, seed) -> 
             sel = np.isin(world.vert_obj, idx)
             vcol[sel] = env.shade(world.nrm[sel], view[sel], world.vert_obj[sel], materials)
         return interpolate(world, frag, vcol).astype(np.float32)
-    _, normal, view, uv, tangent = fragment_stage(world, frag)
+    tbn = any(o.normal_map is not None for o in objs)
+    normal, view, uv, tangent = fragment_stage(world, frag, tbn)
     for o, item in enumerate(objs):
         if item.normal_map is not None:
             sel = frag.obj == o

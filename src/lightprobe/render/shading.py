@@ -177,8 +177,8 @@ class Lighting:
         threads(
             kr.shade,
             len(normal),
-            np.ascontiguousarray(normal, np.float64),
-            np.ascontiguousarray(view, np.float64),
+            np.ascontiguousarray(normal, np.float32),
+            np.ascontiguousarray(view, np.float32),
             np.ascontiguousarray(mat_id, np.int64),
             material_table(materials),
             sharp,
