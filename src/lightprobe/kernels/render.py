@@ -371,13 +371,15 @@ def lookup(tex, x, y, z, lod):
 
 
 @nb.njit(cache=True, nogil=True, fastmath=True)
-def skybox(lo, hi, samples, cam, width, height, tex, out):
+def skybox(lo, hi, samples, dest, cam, width, height, tex, out):
     """Background: the environment along ``eye → pixel centre`` of samples
-    ``lo:hi`` ``(row, column)`` (the direction of world position − camera)."""
+    ``lo:hi`` ``(row, column)`` (the direction of world position − camera),
+    into rows ``dest`` of ``out``."""
     for s in range(lo, hi):
         dx, dy, dz = ray(cam, width, height, samples[s, 1] + 0.5, samples[s, 0] + 0.5)
         inv = 1.0 / math.sqrt(dx * dx + dy * dy + dz * dz)
-        out[s, 0], out[s, 1], out[s, 2] = lookup(tex, dx * inv, dy * inv, dz * inv, 0.0)
+        d = dest[s]
+        out[d, 0], out[d, 1], out[d, 2] = lookup(tex, dx * inv, dy * inv, dz * inv, 0.0)
 
 
 @nb.njit(cache=True, inline="always")
@@ -437,6 +439,7 @@ def shade(
     normal,
     view,
     mat_id,
+    dest,
     mats,
     sharp,
     glossy,
@@ -449,8 +452,9 @@ def shade(
     out,
 ):
     """Outgoing radiance at shading points ``lo:hi`` (unit ``normal``, ``view``
-    toward the eye).  Serial and GIL-free: callers run chunks in threads (the
-    texture tuples cannot enter a parallel loop).
+    toward the eye) into rows ``dest`` of ``out``.  Serial and GIL-free:
+    callers run chunks in threads (the texture tuples cannot enter a parallel
+    loop).
 
     - mirror: ``F(θ) tint L(r)``, ``r = 2(n·v)n − v``, ``cos θ = n·v``;
     - split sum: ``L̃(d, ρ) (F0 A + B) + (1 − m) base E(n)/π`` with ``L̃`` the
@@ -468,6 +472,7 @@ def shade(
     rgb = np.empty(3)
     e = np.empty(3)
     for p in range(lo, hi):
+        q = dest[p]
         m = mats[mat_id[p]]
         kind = int(m[M_KIND])
         nx, ny, nz = normal[p, 0], normal[p, 1], normal[p, 2]
@@ -489,7 +494,7 @@ def shade(
                     fr = fresnel_dielectric(nov, m[M_IOR])
                 else:
                     fr = fresnel_conductor(nov, m[M_ETA + c], m[M_K + c])
-                out[p, c] = fr * m[M_TINT + c] * rgb[c]
+                out[q, c] = fr * m[M_TINT + c] * rgb[c]
             continue
         e[0] = e[1] = e[2] = 0.0
         if kind == DIFFUSE or m[M_METAL] < 1.0:
@@ -504,7 +509,7 @@ def shade(
                     e[c] = max(acc, 0.0)
         if kind == DIFFUSE:
             for c in range(3):
-                out[p, c] = m[M_BASE + c] * e[c] / math.pi
+                out[q, c] = m[M_BASE + c] * e[c] / math.pi
             continue
         rough = m[M_ROUGH]
         # dominant direction of the lobe, pulled from r toward n as it widens
@@ -519,7 +524,7 @@ def shade(
         for c in range(3):
             f0 = m[M_F0 + c]
             diff = (1.0 - metal) * m[M_BASE + c] * e[c] / math.pi
-            out[p, c] = rgb[c] * (f0 * a + b) + diff
+            out[q, c] = rgb[c] * (f0 * a + b) + diff
 
 
 @nb.njit(parallel=True, cache=True)

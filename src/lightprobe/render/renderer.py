@@ -147,35 +147,32 @@ def draw(
         objs = [scene.objects[i] for i in keep]
         world = vertex_stage([Placed(o.mesh, o.matrix) for o in objs])
         frag = rasterize(world, camera, width, height)
-        colour = _shade(
-            world, frag, objs, [envs[i] for i in keep], camera, shading, reference, seed
-        )
-        image[frag.pix] = colour
+        _shade(world, frag, objs, [envs[i] for i in keep], camera, shading, reference, seed, image)
         bg, bg_pix = frag.background, frag.bg_pix
     else:
         rows, cols = np.divmod(np.arange(height * width), width)
         bg, bg_pix = np.stack([rows, cols], 1), np.arange(height * width)
     if scene.background is None:
         cam = camera.ray_table(width / height)
-        image[bg_pix] = scene.lighting.background(bg, cam, width, height)
+        scene.lighting.background(bg, cam, width, height, image, bg_pix)
     else:
         image[bg_pix] = np.asarray(scene.background, np.float32)
     return image.reshape(height, width, 3)
 
 
-def _shade(world: World, frag, objs, envs, camera, shading, reference, seed) -> np.ndarray:
-    """Colour of every covered sample, object by object's environment."""
+def _shade(world: World, frag, objs, envs, camera, shading, reference, seed, image) -> None:
+    """Colour every covered sample into ``image (H·W, 3)``, each object by its
+    environment."""
     materials = [o.material for o in objs]
-    eye = np.asarray(camera.eye)
-    out = np.zeros((len(frag.samples), 3), np.float32)
     if shading == "vertex":
         vcol = np.zeros((len(world.pos), 3))
-        view = eye - world.pos
+        view = np.asarray(camera.eye) - world.pos
         view /= np.linalg.norm(view, axis=1, keepdims=True)
         for env, idx in _groups(envs):
             sel = np.isin(world.vert_obj, idx)
             vcol[sel] = env.shade(world.nrm[sel], view[sel], world.vert_obj[sel], materials)
-        return interpolate(world, frag, vcol).astype(np.float32)
+        image[frag.pix] = interpolate(world, frag, vcol)
+        return
     tbn = any(o.normal_map is not None for o in objs)
     normal, view, uv, tangent = fragment_stage(world, frag, tbn)
     for o, item in enumerate(objs):
@@ -186,12 +183,11 @@ def _shade(world: World, frag, objs, envs, camera, shading, reference, seed) -> 
     for env, idx in groups:
         sel = slice(None) if len(groups) == 1 else np.isin(frag.obj, idx)
         if reference:
-            out[sel] = _reference(
+            image[frag.pix[sel]] = _reference(
                 env, normal[sel], view[sel], frag.obj[sel], materials, reference, seed
             )
         else:
-            out[sel] = env.shade(normal[sel], view[sel], frag.obj[sel], materials)
-    return out
+            env.shade(normal[sel], view[sel], frag.obj[sel], materials, image, frag.pix[sel])
 
 
 def _groups(envs: list[Lighting]):

@@ -161,10 +161,18 @@ class Lighting:
         return texture(e.faces, e.projection, e.frame)
 
     def shade(
-        self, normal: np.ndarray, view: np.ndarray, mat_id: np.ndarray, materials: list[Material]
+        self,
+        normal: np.ndarray,
+        view: np.ndarray,
+        mat_id: np.ndarray,
+        materials: list[Material],
+        out: np.ndarray | None = None,
+        dest: np.ndarray | None = None,
     ) -> np.ndarray:
-        """Outgoing radiance ``(P, 3)`` float32 of each point (unit normal and view)."""
-        out = np.zeros((len(normal), 3), np.float32)
+        """Outgoing radiance ``(P, 3)`` float32 of each point (unit normal and
+        view), or written into rows ``dest`` of ``out`` (float32, returned)."""
+        if out is None:
+            out, dest = np.zeros((len(normal), 3), np.float32), np.arange(len(normal))
         if len(normal) == 0:
             return out
         used = {materials[i] for i in np.unique(mat_id)}
@@ -180,6 +188,7 @@ class Lighting:
             np.ascontiguousarray(normal, np.float32),
             np.ascontiguousarray(view, np.float32),
             np.ascontiguousarray(mat_id, np.int64),
+            np.ascontiguousarray(dest, np.int64),
             material_table(materials),
             sharp,
             glossy,
@@ -193,10 +202,13 @@ class Lighting:
         )
         return out
 
-    def background(self, samples: np.ndarray, cam: np.ndarray, width: int, height: int):
-        """The skybox: radiance ``(Q, 3)`` along the rays of background samples."""
-        out = np.zeros((len(samples), 3), np.float32)
+    def background(self, samples, cam, width, height, out=None, dest=None) -> np.ndarray:
+        """The skybox: radiance ``(Q, 3)`` along the rays of background samples
+        ``(row, column)``, or written into rows ``dest`` of ``out``."""
+        if out is None:
+            out, dest = np.zeros((len(samples), 3), np.float32), np.arange(len(samples))
         if len(samples):
             s = np.ascontiguousarray(samples, np.int64)
-            threads(kr.skybox, len(s), s, cam, width, height, self.sharp, out)
+            d = np.ascontiguousarray(dest, np.int64)
+            threads(kr.skybox, len(s), s, d, cam, width, height, self.sharp, out)
         return out
