@@ -1,17 +1,20 @@
 """``lightprobe render``: environment-mapped objects, one object or a scene file.
 
-Registered on the main group by :mod:`lightprobe.cli` (import this module
-after the group and its option bundles are defined).
+:mod:`lightprobe.cli` registers ``render`` from here.  The command reuses the
+option bundles of :mod:`lightprobe.cli`, so it is built on first access
+(a module ``__getattr__``): ``python -m lightprobe.cli`` runs cli.py once as
+``__main__`` and imports it again as ``lightprobe.cli``, and an import of
+cli at the top of this module would then find this one half-initialised.
 """
 
 from __future__ import annotations
 
 import time
+from functools import cache
 
 import click
 import numpy as np
 
-from .cli import _ERR, _common_in, step
 from .errors import LightprobeError
 from .tonemap import TONEMAPS
 
@@ -29,6 +32,7 @@ def _vec(name: str, text: str) -> tuple[float, float, float]:
 
 
 def _environment(spec: str | None, reading, env_opts: dict | None = None):
+    from .cli import step
     from .generate import sky
 
     opts = dict(env_opts or {})
@@ -47,128 +51,145 @@ def _environment(spec: str | None, reading, env_opts: dict | None = None):
     return env.rotate(*rot) if rot else env
 
 
-@click.command("render")
-@click.argument("paths", nargs=-1, metavar="ENV OUT")
-@click.option("--scene", "scene_file", type=click.Path(dir_okay=False), help="A scene file.")
-@click.option("--object", "obj", default="sphere", show_default=True, help="Built-in or file.")
-@click.option("--material", default="mirror", show_default=True, help="mirror, glossy:R, ...")
-@click.option("--fresnel", type=click.Choice(["none", "schlick", "exact"]), help="Mirror only.")
-@click.option("--ior", type=float, help="Index of refraction (Fresnel, F0).")
-@click.option("--tint", help="Colour: #rrggbb or r,g,b (linear).")
-@click.option("--normal-map", help="bumps[:FREQ[:SLOPE]] or a tangent-space image.")
-@click.option("--normals", type=click.Choice(["smooth", "flat"]), default="smooth")
-@click.option("--detail", type=int, help="Teapot tessellation level (default 10).")
-@click.option("--shading", type=click.Choice(["pixel", "vertex"]), default="pixel")
-@click.option("--eye", default="0,0,4", show_default=True)
-@click.option("--target", default="0,0,0", show_default=True)
-@click.option("--up", default="0,1,0", show_default=True)
-@click.option("--fov", type=float, default=40.0, show_default=True, help="Vertical, degrees.")
-@click.option("--size", default="512x512", show_default=True, help="WxH pixels.")
-@click.option("--spp", type=int, default=1, show_default=True, help="Samples per pixel (k²).")
-@click.option("--background", default="env", show_default=True, help="env or a colour.")
-@click.option("--exposure", type=float, default=0.0, show_default=True, help="Stops (LDR).")
-@click.option("--tonemap", type=click.Choice(sorted(TONEMAPS)), default="aces", show_default=True)
-@click.option("--dtype", type=click.Choice(["half", "float"]), help="EXR sample type.")
-@click.option("--bounces", type=int, default=1, show_default=True, help="Dynamic cube passes.")
-@click.option("--reference", type=int, help="Monte Carlo ground truth with SPP samples.")
-@_common_in
-@click.pass_context
-def render(
-    ctx,
-    paths,
-    scene_file,
-    obj,
-    material,
-    fresnel,
-    ior,
-    tint,
-    normal_map,
-    normals,
-    detail,
-    shading,
-    eye,
-    target,
-    up,
-    fov,
-    size,
-    spp,
-    background,
-    exposure,
-    tonemap,
-    dtype,
-    bounces,
-    reference,
-    reading,
-):
-    """Render environment-mapped objects: ENV (a map or 'sky') to OUT, or --scene FILE [OUT]."""
-    from .io.images import write_image
-    from .render.camera import Camera
-    from .render.materials import parse_color, parse_material
-    from .render.mesh import get_mesh
-    from .render.normalmap import get_normal_map
-    from .render.renderer import Instance, Scene
-    from .render.renderer import render as draw
-    from .render.scene import load_scene, parse_size
-    from .render.shading import Lighting
+def __getattr__(name: str):
+    if name == "render":
+        return _command()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
-    given = {
-        k
-        for k in _RENDER_OPTIONS
-        if ctx.get_parameter_source(k) == click.core.ParameterSource.COMMANDLINE
-    }
-    opts = {
-        "size": parse_size(size),
-        "spp": spp,
-        "shading": shading,
-        "exposure": exposure,
-        "bounces": bounces,
-        "background": None if background == "env" else parse_color(background, "--background"),
-    }
-    if scene_file:
-        if len(paths) > 1:
-            raise LightprobeError("with --scene, give at most OUT (the environment is in the file)")
-        sf = load_scene(scene_file)
-        out = paths[0] if paths else sf.output
-        if out is None:
-            raise LightprobeError(
-                f"{scene_file}: no output given (OUT or output = ... in the file)"
-            )
-        opts = {**opts, **{k: v for k, v in sf.render.items() if k not in given}}
-        env = _environment(None, reading, sf.environment)
-        objects, camera = sf.objects, sf.camera
-        dyn_size = int(sf.render.get("dynamic_size", 128))
-    else:
-        if len(paths) != 2:
-            raise LightprobeError("give ENV OUT (ENV a map file or 'sky'), or --scene FILE")
-        spec, out = paths
-        env = _environment(spec, reading)
-        mat = parse_material(material, fresnel=fresnel, ior=ior, tint=tint)
-        mesh = get_mesh(obj, normals, detail)
-        objects = [Instance(mesh, mat, normal_map=get_normal_map(normal_map))]
-        camera = Camera(_vec("eye", eye), _vec("target", target), _vec("up", up), fov)
-        dyn_size = 128
-    scene = Scene(objects, Lighting(env), camera, opts["background"])
-    w, h = opts["size"]
-    kw = dict(
-        spp=int(opts["spp"]),
-        shading=opts["shading"],
-        bounces=int(opts["bounces"]),
-        dynamic_size=dyn_size,
+
+@cache
+def _command() -> click.Command:
+    """The ``render`` command (see the module docstring for why it is built late)."""
+    from .cli import _ERR, _common_in, step
+
+    @click.command("render")
+    @click.argument("paths", nargs=-1, metavar="ENV OUT")
+    @click.option("--scene", "scene_file", type=click.Path(dir_okay=False), help="A scene file.")
+    @click.option("--object", "obj", default="sphere", show_default=True, help="Built-in or file.")
+    @click.option("--material", default="mirror", show_default=True, help="mirror, glossy:R, ...")
+    @click.option("--fresnel", type=click.Choice(["none", "schlick", "exact"]), help="Mirror only.")
+    @click.option("--ior", type=float, help="Index of refraction (Fresnel, F0).")
+    @click.option("--tint", help="Colour: #rrggbb or r,g,b (linear).")
+    @click.option("--normal-map", help="bumps[:FREQ[:SLOPE]] or a tangent-space image.")
+    @click.option("--normals", type=click.Choice(["smooth", "flat"]), default="smooth")
+    @click.option("--detail", type=int, help="Teapot tessellation level (default 10).")
+    @click.option("--shading", type=click.Choice(["pixel", "vertex"]), default="pixel")
+    @click.option("--eye", default="0,0,4", show_default=True)
+    @click.option("--target", default="0,0,0", show_default=True)
+    @click.option("--up", default="0,1,0", show_default=True)
+    @click.option("--fov", type=float, default=40.0, show_default=True, help="Vertical, degrees.")
+    @click.option("--size", default="512x512", show_default=True, help="WxH pixels.")
+    @click.option("--spp", type=int, default=1, show_default=True, help="Samples per pixel (k²).")
+    @click.option("--background", default="env", show_default=True, help="env or a colour.")
+    @click.option("--exposure", type=float, default=0.0, show_default=True, help="Stops (LDR).")
+    @click.option(
+        "--tonemap", type=click.Choice(sorted(TONEMAPS)), default="aces", show_default=True
     )
-    t = time.perf_counter()
-    with step(f"rendering {w}x{h}"):
-        image = draw(scene, w, h, **kw)
-    took = time.perf_counter() - t
-    if reference:
-        with step(f"reference: {reference} samples per point"):
-            t = time.perf_counter()
-            ref = draw(scene, w, h, reference=reference, **kw)
-            took_ref = time.perf_counter() - t
-        diff = float(np.mean(np.abs(ref - image)) / max(float(np.mean(np.abs(ref))), 1e-30))
-        _ERR.print(
-            f"split sum vs reference ({reference} spp): mean |difference| = {100 * diff:.2f}% "
-            f"of the mean (reference in {took_ref:.1f} s, split sum in {took:.2f} s)"
+    @click.option("--dtype", type=click.Choice(["half", "float"]), help="EXR sample type.")
+    @click.option("--bounces", type=int, default=1, show_default=True, help="Dynamic cube passes.")
+    @click.option("--reference", type=int, help="Monte Carlo ground truth with SPP samples.")
+    @_common_in
+    @click.pass_context
+    def render(
+        ctx,
+        paths,
+        scene_file,
+        obj,
+        material,
+        fresnel,
+        ior,
+        tint,
+        normal_map,
+        normals,
+        detail,
+        shading,
+        eye,
+        target,
+        up,
+        fov,
+        size,
+        spp,
+        background,
+        exposure,
+        tonemap,
+        dtype,
+        bounces,
+        reference,
+        reading,
+    ):
+        """Render environment-mapped objects: ENV (a map or 'sky') to OUT, or --scene FILE [OUT]."""
+        from .io.images import write_image
+        from .render.camera import Camera
+        from .render.materials import parse_color, parse_material
+        from .render.mesh import get_mesh
+        from .render.normalmap import get_normal_map
+        from .render.renderer import Instance, Scene
+        from .render.renderer import render as draw
+        from .render.scene import load_scene, parse_size
+        from .render.shading import Lighting
+
+        given = {
+            k
+            for k in _RENDER_OPTIONS
+            if ctx.get_parameter_source(k) == click.core.ParameterSource.COMMANDLINE
+        }
+        opts = {
+            "size": parse_size(size),
+            "spp": spp,
+            "shading": shading,
+            "exposure": exposure,
+            "bounces": bounces,
+            "background": None if background == "env" else parse_color(background, "--background"),
+        }
+        if scene_file:
+            if len(paths) > 1:
+                raise LightprobeError(
+                    "with --scene, give at most OUT (the environment is in the file)"
+                )
+            sf = load_scene(scene_file)
+            out = paths[0] if paths else sf.output
+            if out is None:
+                raise LightprobeError(
+                    f"{scene_file}: no output given (OUT or output = ... in the file)"
+                )
+            opts = {**opts, **{k: v for k, v in sf.render.items() if k not in given}}
+            env = _environment(None, reading, sf.environment)
+            objects, camera = sf.objects, sf.camera
+            dyn_size = int(sf.render.get("dynamic_size", 128))
+        else:
+            if len(paths) != 2:
+                raise LightprobeError("give ENV OUT (ENV a map file or 'sky'), or --scene FILE")
+            spec, out = paths
+            env = _environment(spec, reading)
+            mat = parse_material(material, fresnel=fresnel, ior=ior, tint=tint)
+            mesh = get_mesh(obj, normals, detail)
+            objects = [Instance(mesh, mat, normal_map=get_normal_map(normal_map))]
+            camera = Camera(_vec("eye", eye), _vec("target", target), _vec("up", up), fov)
+            dyn_size = 128
+        scene = Scene(objects, Lighting(env), camera, opts["background"])
+        w, h = opts["size"]
+        kw = dict(
+            spp=int(opts["spp"]),
+            shading=opts["shading"],
+            bounces=int(opts["bounces"]),
+            dynamic_size=dyn_size,
         )
-        image = ref
-    write_image(out, image, exposure=float(opts["exposure"]), tonemap=tonemap, dtype=dtype)
-    _ERR.print(f"wrote {out} ({w}x{h}, {opts['spp']} spp, rendered in {took * 1e3:.0f} ms)")
+        t = time.perf_counter()
+        with step(f"rendering {w}x{h}"):
+            image = draw(scene, w, h, **kw)
+        took = time.perf_counter() - t
+        if reference:
+            with step(f"reference: {reference} samples per point"):
+                t = time.perf_counter()
+                ref = draw(scene, w, h, reference=reference, **kw)
+                took_ref = time.perf_counter() - t
+            diff = float(np.mean(np.abs(ref - image)) / max(float(np.mean(np.abs(ref))), 1e-30))
+            _ERR.print(
+                f"split sum vs reference ({reference} spp): mean |difference| = {100 * diff:.2f}% "
+                f"of the mean (reference in {took_ref:.1f} s, split sum in {took:.2f} s)"
+            )
+            image = ref
+        write_image(out, image, exposure=float(opts["exposure"]), tonemap=tonemap, dtype=dtype)
+        _ERR.print(f"wrote {out} ({w}x{h}, {opts['spp']} spp, rendered in {took * 1e3:.0f} ms)")
+
+    return render
