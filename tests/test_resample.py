@@ -328,6 +328,23 @@ def test_latlong_to_cube_pole_texels():
     assert err.max() <= 1e-4
 
 
+def test_plan_rows_packed_the_same_in_any_grouping(monkeypatch):
+    """The plan is built in runs of rows with bounded room per row; rows that
+    outgrow it are asked again.  Tiny runs and rooms give the same operator."""
+    from lightprobe import resample as rs
+
+    key = rs._key(np.eye(3))
+    args = (LatLong(), (1, 128, 256), Cube(), (6, 24, 24), key, rs.KMAX)
+    ref = rs._build_plan(*args)
+    monkeypatch.setattr(rs, "_ROOM", 8)
+    monkeypatch.setattr(rs, "_GROUP", 500)
+    monkeypatch.setattr(rs, "_ROWS", 300)
+    small = rs._build_plan(*args)
+    assert np.diff(ref.ptr).max() > 8  # some rows were asked again
+    for name in rs._PLAN_ARRAYS:
+        np.testing.assert_array_equal(getattr(small, name), getattr(ref, name))
+
+
 # --------------------------------------------------------------------------
 # Energy and the white furnace.
 

@@ -251,18 +251,71 @@ def _build_plan(src, src_shape, dst, dst_shape, mkey, kmax) -> Plan:
     redirect = np.arange(lay.total, dtype=np.int32)
     for dst_i, src_i in lay.fills:
         redirect[dst_i] = src_i
-    ptr = np.zeros(n_tex + 1, np.int64)
-    args = (sg, dg, m, lev, nx, ny, cnt, lw, lh, offsets, redirect, lay.weight, lay.area)
-    kp.operator_rows(*args, ptr, np.empty(0, np.int32), np.empty(0, np.float32), False)
-    np.cumsum(ptr, out=ptr)
-    idx, w = np.empty(int(ptr[-1]), np.int32), np.empty(int(ptr[-1]), np.float32)
-    kp.operator_rows(*args, ptr, idx, w, True)
+    args = (sg, dg, m, lev, nx, ny, lw, lh, offsets, redirect, lay.weight, lay.area)
+    ptr, idx, w = _operator(args, cnt, lev)
     if ptr[-1] < 2**31:
         ptr = ptr.astype(np.int32)
     src_area = np.ascontiguousarray(src.solid_angles(src_shape).ravel())
     full = all(abs(float(np.sum(a)) - 4 * np.pi) < 1e-6 for a in (src_area, dst_area))
     colw = kr.column_sums(ptr, idx, w, dst_area, src_area.size)
     return Plan(ptr, idx, w, src_area.astype(np.float32), colw.astype(np.float32), full)
+
+
+#: Entries a group of plan rows may hold before they are packed (32 MB).
+_GROUP = 1 << 22
+#: Rows looked at together when the plan's rows are grouped.
+_ROWS = 1 << 16
+#: Room reserved per row: its bilinear taps' 4 texels per sample, times 4 per
+#: pyramid level expanded, up to this; bigger rows are asked again.
+_ROOM = 1 << 13
+
+
+def _operator(args, cnt, lev):
+    """The plan's rows in one pass: runs of rows into a scratch buffer with room
+    for what each row can hold, then packed in order into the operator."""
+    n_tex = cnt.size
+
+    def room(t0, t1):  # entries row t can hold: 4 texels per tap, x4 per level
+        r = cnt[t0:t1].astype(np.int64) << (2 + 2 * lev[t0:t1].astype(np.int64))
+        return np.minimum(r, _ROOM)
+
+    # Room for every row: an upper bound but for the few rows asked again; pages
+    # never written are never touched, and the tail is given back at the end.
+    cap = sum(int(room(t, t + _ROWS).sum()) for t in range(0, n_tex, _ROWS))
+    idx, w = np.empty(cap, np.int32), np.empty(cap, np.float32)
+    ptr = np.zeros(n_tex + 1, np.int64)
+    used, t0 = 0, 0
+    while t0 < n_tex:
+        base = t0
+        r = room(base, min(n_tex, base + _ROWS))
+        cut = max(int(np.searchsorted(np.cumsum(r), _GROUP, side="right")), 1)
+        t0 = base + cut
+        sel = np.flatnonzero(r[:cut])
+        if not sel.size:
+            continue
+        rows = base + sel
+        bound = np.concatenate([[0], np.cumsum(r[sel])])
+        tmp_i, tmp_w = np.empty(int(bound[-1]), np.int32), np.empty(int(bound[-1]), np.float32)
+        n = np.empty(rows.size, np.int64)
+        kp.operator_rows(*args, rows, bound, tmp_i, tmp_w, n)
+        over = np.flatnonzero(n > np.diff(bound))
+        slot = np.full(rows.size, -1, np.int64)
+        slot[over] = np.arange(over.size)
+        bound2 = np.concatenate([[0], np.cumsum(n[over])])
+        tmp2_i, tmp2_w = np.empty(int(bound2[-1]), np.int32), np.empty(int(bound2[-1]), np.float32)
+        if over.size:
+            kp.operator_rows(*args, rows[over], bound2, tmp2_i, tmp2_w, np.empty_like(n[over]))
+        start = used + np.concatenate([[0], np.cumsum(n)[:-1]])
+        used += int(n.sum())
+        if used > idx.size:  # rows asked again outgrew their room
+            idx.resize(used + idx.size // 2, refcheck=False)
+            w.resize(idx.size, refcheck=False)
+        kp.gather_rows(n, bound, tmp_i, tmp_w, slot, bound2, tmp2_i, tmp2_w, idx, w, start)
+        ptr[rows + 1] = n
+    idx.resize(used, refcheck=False)
+    w.resize(used, refcheck=False)
+    np.cumsum(ptr, out=ptr)
+    return ptr, idx, w
 
 
 def resample(

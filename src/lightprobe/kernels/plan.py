@@ -326,24 +326,27 @@ def texel_row(src, dst, m, t, lv, kx, ky, pyramid, scratch):
 
 @nb.njit(parallel=True, cache=True)
 def operator_rows(
-    src, dst, m, lev, nx, ny, cnt, lw, lh, offsets, redirect, weight, area, ptr, idx, w, fill
+    src, dst, m, lev, nx, ny, lw, lh, offsets, redirect, weight, area, rows, bound, idx, w, count
 ):
-    """The conversion operator as a sparse matrix over level-0 source texels.
+    """Rows ``rows`` of the conversion operator, a sparse matrix over level-0 source texels.
 
-    With ``fill`` false, ``ptr[t + 1]`` gets the number of entries of row
-    ``t``; with ``fill`` true (``ptr`` then being their prefix sum), ``idx``
-    gets flat source-texel indices (``(f * H + y) * W + x``, unpadded) and
-    ``w`` float32 weights.  Blocks of rows are dealt round-robin to the
-    chunks, so the few expensive rows (a lat-long pole) spread over the
-    threads while neighbouring rows, which read neighbouring texels, stay
-    together.
+    Row ``rows[i]`` has ``count[i]`` entries; they go to ``idx, w[bound[i]:]``
+    (flat source-texel indices ``(f * H + y) * W + x``, float32 weights) when
+    they fit in ``bound[i + 1] - bound[i]``, else nothing is written and the
+    caller asks again with that much room.  Blocks of rows are dealt
+    round-robin to the chunks, so the few expensive rows (a lat-long pole)
+    spread over the threads while neighbouring rows, which read neighbouring
+    texels, stay together.
     """
     _, _, _, _, _, sh, sw = src
     pyramid = (lw, lh, offsets, redirect, weight, area)
-    n_rows = ptr.size - 1
+    n_rows = rows.size
     chunks, block = 64, 256
-    cap = max(int(cnt.max()), 1) if cnt.size else 1
     for c in nb.prange(chunks):
+        cap = 64
+        for b in range(c, (n_rows + block - 1) // block, chunks):
+            for i in range(b * block, min(n_rows, (b + 1) * block)):
+                cap = max(cap, nx[rows[i]] * ny[rows[i]])
         scratch = (
             np.empty(cap, np.int64),
             np.empty(cap, np.int32),
@@ -355,16 +358,28 @@ def operator_rows(
             np.empty(64, np.float64),
         )
         for b in range(c, (n_rows + block - 1) // block, chunks):
-            for t in range(b * block, min(n_rows, (b + 1) * block)):
-                if cnt[t] == 0:
-                    if not fill:
-                        ptr[t + 1] = 0
-                    continue
+            for i in range(b * block, min(n_rows, (b + 1) * block)):
+                t = rows[i]
                 n, scratch = texel_row(src, dst, m, t, lev[t], nx[t], ny[t], pyramid, scratch)
-                if not fill:
-                    ptr[t + 1] = n
-                    continue
-                _store_row(scratch[4], scratch[5], n, ptr[t], sh, sw, idx, w)
+                count[i] = n
+                if n <= bound[i + 1] - bound[i]:
+                    _store_row(scratch[4], scratch[5], n, bound[i], sh, sw, idx, w)
+
+
+@nb.njit(parallel=True, cache=True)
+def gather_rows(count, bound, idx, w, slot, bound2, idx2, w2, out_idx, out_w, start):
+    """Pack rows ``i`` (``count[i]`` entries each, at ``bound[i]`` of ``idx, w``,
+    or at ``bound2[slot[i]]`` of ``idx2, w2`` where ``slot[i] >= 0``) into
+    ``out_idx, out_w`` from ``start[i]`` on."""
+    for i in nb.prange(count.size):
+        n, k = count[i], start[i]
+        if slot[i] < 0:
+            out_idx[k : k + n] = idx[bound[i] : bound[i] + n]
+            out_w[k : k + n] = w[bound[i] : bound[i] + n]
+        else:
+            s = bound2[slot[i]]
+            out_idx[k : k + n] = idx2[s : s + n]
+            out_w[k : k + n] = w2[s : s + n]
 
 
 @nb.njit(cache=True, inline="always")
