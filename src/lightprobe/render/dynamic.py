@@ -64,6 +64,7 @@ def dynamic_lightings(scene, bounces: int, size: int, shading: str = "pixel") ->
                     glossy_levels=base.glossy_levels,
                     samples=base.samples,
                     irradiance_method=base.irradiance_method,
+                    prefilter_method=base.prefilter_method,
                 )
         envs = new
     return envs

@@ -97,7 +97,10 @@ class Lighting:
     glossy_levels : int
         Levels of the chain (roughness by Filament's schedule).
     samples : int
-        Prefilter samples per texel at level 1.
+        Prefilter samples per texel at level 1 (``fis``).
+    prefilter_method : str
+        :func:`~lightprobe.lighting.prefilter.prefilter`'s method; ``fis`` is
+        the fast one (a 2k map's chain in well under a second warm).
     irradiance_method : {'sh', 'exact'}
         Diffuse light from 3-band SH or the brute-force irradiance cube.
     """
@@ -110,6 +113,7 @@ class Lighting:
         glossy_levels: int = 6,
         samples: int = 64,
         irradiance_method: str = "sh",
+        prefilter_method: str = "fis",
     ) -> None:
         if not isinstance(env, EnvMap):
             raise LightprobeError(f"the environment must be an EnvMap, got {type(env).__name__}")
@@ -124,6 +128,7 @@ class Lighting:
         self.glossy_levels = max(2, min(int(glossy_levels), int(np.log2(glossy_size)) + 1))
         self.samples = int(samples)
         self.irradiance_method = irradiance_method
+        self.prefilter_method = prefilter_method
 
     @cached_property
     def sharp(self) -> tuple:
@@ -136,6 +141,7 @@ class Lighting:
             size=self.glossy_size,
             levels=self.glossy_levels,
             schedule="filament",
+            method=self.prefilter_method,
             samples=self.samples,
         )
         return chain_texture(maps)
