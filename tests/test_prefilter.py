@@ -18,10 +18,19 @@ def sky_like(d):
     return np.stack([1 + 0.5 * y + 20 * spot, 1 + 0.3 * x + 18 * spot, 1 + 0.2 * z], axis=-1)
 
 
+def rel_errors(got, ref):
+    """Relative errors of the luminance-like channel sum, texel by texel."""
+    g, r = np.sum(got, axis=-1), np.sum(ref, axis=-1)
+    return (g - r) / r
+
+
+@pytest.mark.parametrize("method", ["direct", "fis"])
 @pytest.mark.parametrize("lobe", pf.LOBES)
-def test_white_furnace_every_level(lobe):
+def test_white_furnace_every_level(lobe, method):
+    """Radiance 1 everywhere prefilters to 1 at every level (the weights are
+    normalised by the same sum they are applied with)."""
     env = lp.EnvMap.from_array(np.ones((32, 64, 3), np.float32), "latlong")
-    maps, info = pf.prefilter(env, lobe=lobe, size=32, samples=64)
+    maps, info = pf.prefilter(env, lobe=lobe, size=32, samples=64, method=method)
     assert len(maps) == 3 and [m.size for m in maps] == [32, 16, 8]
     for m in maps:
         np.testing.assert_allclose(m.faces, 1.0, rtol=2e-5)
@@ -34,30 +43,118 @@ def test_level_zero_is_the_mirror_image():
     np.testing.assert_allclose(maps[0].faces, env.to("cube", 32).faces, rtol=1e-6)
 
 
-def test_fis_matches_exact():
+def level_vs_exact(env, m, i, source_size=64, lobe="ggx"):
+    d, _ = m.projection.directions(m.shape)
+    param = i.get("roughness", i.get("specular_power"))
+    ref = pf.exact(env, d.reshape(-1, 3), lobe, param, source_size=source_size)
+    got = m.faces.reshape(-1, m.channels).astype(np.float64)
+    return got, ref
+
+
+@pytest.mark.parametrize("method", ["direct", "fis"])
+def test_smooth_map_matches_exact(method):
     env = lp.EnvMap.from_function(sky_like, "cube", 64, 2)
-    maps, info = pf.prefilter(env, size=64, levels=4, samples=256, source_size=64)
+    maps, info = pf.prefilter(env, size=64, levels=4, samples=256, source_size=64, method=method)
     for m, i in zip(maps[1:], info[1:], strict=True):
-        d, _ = m.projection.directions(m.shape)
-        d = d.reshape(-1, 3)
-        ref = pf.exact(env, d, "ggx", i["roughness"], source_size=64)
-        got = m.faces.reshape(-1, 3)
+        got, ref = level_vs_exact(env, m, i)
         rms = np.sqrt(np.mean((got - ref) ** 2)) / np.sqrt(np.mean(ref**2))
         assert rms <= 0.01, (i, rms)
 
 
-def test_a_sun_leaves_no_fireflies():
-    """A one-texel 65 000 sun: FIS (with the sun integrated exactly) against exact."""
+@pytest.mark.parametrize("method", ["direct", "fis"])
+def test_a_sun_leaves_no_fireflies(method):
+    """A one-texel 65 000 sun: the prefiltered levels against exact."""
     faces = np.ones((6, 64, 64, 3), np.float32) * 0.5
-    faces[4, 20, 40] = 65000.0
+    faces[4, 20, 41] = 65000.0
     env = lp.EnvMap(faces, lp.get_projection("cube"))
-    maps, info = pf.prefilter(env, size=64, levels=3, samples=128, source_size=64)
-    m, i = maps[1], info[1]
-    d, _ = m.projection.directions(m.shape)
-    ref = pf.exact(env, d.reshape(-1, 3), "ggx", i["roughness"], source_size=64)
-    got = m.faces.reshape(-1, 3)
+    maps, info = pf.prefilter(env, size=64, levels=3, samples=128, method=method)
+    got, ref = level_vs_exact(env, maps[1], info[1])
     rms = np.sqrt(np.mean((got - ref) ** 2)) / np.sqrt(np.mean(ref**2))
     assert rms <= 0.01, rms
+    if method == "direct":
+        assert np.max(np.abs(rel_errors(got, ref))) <= 0.05
+
+
+def softboxes(d):
+    """Two sharp-edged 2000-nit panels in a 0.1 studio (studio_small_03's case)."""
+    x, y, z = d[..., 0], d[..., 1], d[..., 2]
+    box = ((np.abs(x) < 0.25) & (z < -0.8) & (np.abs(y - 0.2) < 0.15)) | (
+        (np.abs(z) < 0.2) & (x > 0.7) & (np.abs(y + 0.1) < 0.3)
+    )
+    return np.repeat(np.where(box, 2000.0, 0.1)[..., None], 3, axis=-1)
+
+
+def test_direct_on_softboxes_every_texel():
+    """Sharp panels 2 x 10⁴ brighter than the room: every texel of every GGX
+    level within 5 % of exact (the dark texels beside a panel, or with one
+    just above their horizon, are the hard ones), RMS within 1 %."""
+    lobe = "ggx"
+    env = lp.EnvMap.from_function(softboxes, "cube", 128, 2)
+    maps, info = pf.prefilter(env, lobe=lobe, size=64, levels=4, source_size=128)
+    for m, i in zip(maps[1:], info[1:], strict=True):
+        got, ref = level_vs_exact(env, m, i, source_size=128, lobe=lobe)
+        rel = rel_errors(got, ref)
+        assert np.sqrt(np.mean(rel**2)) <= 0.01, (i, np.sqrt(np.mean(rel**2)))
+        assert np.max(np.abs(rel)) <= 0.05, (i, np.max(np.abs(rel)))
+
+
+def test_direct_any_channel_count_and_size():
+    """One channel, four channels and a face size that is not a power of two
+    give what the three-channel computation gives, channel by channel (to
+    1e-3: the texel centroids are weighted by the sum over channels), and
+    match exact."""
+    env3 = lp.EnvMap.from_function(sky_like, "cube", 48, 2)
+    kw = {"size": 24, "levels": 3}
+    ref, info = pf.prefilter(env3, **kw)
+    four = np.concatenate([env3.faces, env3.faces[..., :1] * 2], axis=-1)
+    got4, _ = pf.prefilter(lp.EnvMap(four, env3.projection), **kw)
+    got1, _ = pf.prefilter(lp.EnvMap(env3.faces[..., 1:2].copy(), env3.projection), **kw)
+    for r, g4, g1 in zip(ref, got4, got1, strict=True):
+        np.testing.assert_allclose(g4.faces[..., :3], r.faces, rtol=1e-3)
+        np.testing.assert_allclose(g4.faces[..., 3], 2 * r.faces[..., 0], rtol=1e-3)
+        np.testing.assert_allclose(g1.faces[..., 0], r.faces[..., 1], rtol=1e-3)
+    for m, i in zip(ref[1:], info[1:], strict=True):
+        got, want = level_vs_exact(env3, m, i, source_size=48)
+        assert np.max(np.abs(rel_errors(got, want))) <= 0.01
+
+
+REAL_MAPS = [
+    "KernerEnvLatLong.exr",
+    "dikhololo_night_1k.hdr",
+    "empty_warehouse_01_1k.hdr",
+    "forest_slope_1k.hdr",
+    "kloofendal_overcast_1k.hdr",
+    "lebombo_1k.hdr",
+    "potsdamer_platz_1k.hdr",
+    "rooitou_park_1k.hdr",
+    "st_fagans_interior_1k.hdr",
+    "studio_small_03_1k.hdr",
+    "venice_sunset_1k.hdr",
+]
+
+
+@pytest.mark.parametrize("name", REAL_MAPS)
+def test_direct_matches_exact_on_real_maps(shared_data, name):
+    """The issue's bar on every map of ../shared/data/latlong, every level of a
+    256² chain: <= 1 % relative RMS and <= 5 % on the worst texel against
+    ``exact`` (source 128², float64), by luminance, on 300 random texels per
+    level (all of them for the 8² level)."""
+    path = shared_data / "latlong" / name
+    if not path.exists():
+        pytest.skip(f"{path} not found")
+    env = lp.load(path)
+    maps, info = pf.prefilter(env, size=256)
+    rng = np.random.default_rng(7)
+    lum = np.array([0.2126, 0.7152, 0.0722])
+    for m, i in zip(maps[1:], info[1:], strict=True):
+        d = m.projection.directions(m.shape)[0].reshape(-1, 3)
+        idx = np.sort(rng.choice(len(d), min(300, len(d)), replace=False))
+        ref = pf.exact(env, d[idx], "ggx", i["roughness"], source_size=128)[:, :3] @ lum
+        got = m.faces.reshape(-1, m.channels)[idx, :3].astype(np.float64) @ lum
+        rel = (got - ref) / ref
+        rms, worst = np.sqrt(np.mean(rel**2)), np.max(np.abs(rel))
+        print(f"{name} level {i['level']}: RMS {rms:.4f} worst {worst:.4f}")
+        assert rms <= 0.01 and worst <= 0.05, (name, i, rms, worst)
 
 
 def test_schedules_and_cmft_powers():

@@ -1,12 +1,12 @@
-"""Kernels of the lighting module: brute-force convolutions in float64."""
+"""Kernels of the lighting module: SH sums, lobe sums and brute-force references."""
 
 from __future__ import annotations
 
 import numba as nb
 import numpy as np
 
-from .plan import tap, texel_direction
-from .resample import bilinear
+from .plan import texel_direction
+from .projections import CUBE, to_uv
 
 
 @nb.njit(parallel=True, cache=True)
@@ -98,19 +98,34 @@ def dfg_table(nov, roughness, u1, u2, correlated, out):
             out[j, i, 1] = sb / n_s
 
 
+@nb.njit(cache=True, inline="always")
+def _level_tap(lw, lh, offsets, f, px, py, lev):
+    """Bilinear tap ``(base, pitch, fx, fy)`` at level-0 texel coordinates ``(px, py)``
+    of face ``f``, read at level ``lev`` of a padded pyramid (the index
+    arithmetic of :func:`lightprobe.kernels.plan.tap`)."""
+    scale = 1.0 / (1 << lev)
+    gx = (px + 0.5) * scale + 0.5
+    gy = (py + 0.5) * scale + 0.5
+    ix = min(max(np.floor(gx), 0.0), float(lw[lev]))
+    iy = min(max(np.floor(gy), 0.0), float(lh[lev]))
+    pitch = lw[lev] + 2
+    b = offsets[lev] + (f * (lh[lev] + 2) + int(iy)) * pitch + int(ix)
+    return b, pitch, min(max(gx - ix, 0.0), 1.0), min(max(gy - iy, 0.0), 1.0)
+
+
 @nb.njit(parallel=True, cache=True, fastmath=True)
 def fis_filter(
-    values, weight, src, lw, lh, offsets, nlev, dst, cos_t, sin_t, cos_p, sin_p, lod, out
+    values, basis, n0, lw, lh, offsets, dst, cos_t, sin_t, cos_p, sin_p, weight, lev, frac, out
 ):
     """Filtered importance sampling of a symmetric lobe around each output direction.
 
-    Samples ``k`` are fixed in the lobe's frame (``cos_t, sin_t`` of the angle
-    from the axis, ``cos_p, sin_p`` of the azimuth: a table built once) and read
-    the source pyramid trilinearly at ``lod[k]`` (*Křivánek & Colbert 2008*);
-    the samples were drawn with a pdf proportional to the lobe, so the result
-    is their plain mean.  ``src``/``dst`` are plan grids (see kernels.plan).
+    Sample ``k`` is fixed in the lobe's frame (``cos_t, sin_t`` of its angle
+    from the axis, ``cos_p, sin_p`` of its azimuth: a table built once) and
+    reads the padded cube pyramid ``values`` (level-0 faces ``n0``²) between
+    levels ``lev[k]`` and ``lev[k] + 1`` with fraction ``frac[k]`` (*Křivánek
+    & Colbert 2008*); the result is ``Σ_k weight[k] L_k`` (weights summing
+    to 1).  ``dst`` is the plan grid of the output (see kernels.plan).
     """
-    sk, sb, srx, sry, _, sh, sw = src
     c_n = values.shape[1]
     n_s = cos_t.size
     for t in nb.prange(out.shape[0]):
@@ -123,32 +138,31 @@ def fis_filter(
         inv = 1.0 / np.sqrt(ax * ax + ay * ay + az * az)
         ax, ay, az = ax * inv, ay * inv, az * inv
         bx, by, bz = ny * az - nz * ay, nz * ax - nx * az, nx * ay - ny * ax
-        for c in range(c_n):
-            out[t, c] = 0.0
+        acc = np.zeros(c_n)
         for k in range(n_s):
             cp, sp = cos_p[k], sin_p[k]
             lx = cos_t[k] * nx + sin_t[k] * (cp * ax + sp * bx)
             ly = cos_t[k] * ny + sin_t[k] * (cp * ay + sp * by)
             lz = cos_t[k] * nz + sin_t[k] * (cp * az + sp * bz)
-            lv = min(max(lod[k], 0.0), nlev - 1.0)
-            l0 = int(lv)
-            frac = lv - l0
+            f, u, v = to_uv(CUBE, basis, lx, ly, lz)
+            px, py = u * n0 - 0.5, v * n0 - 0.5
+            w1 = weight[k] * frac[k]
             for step in range(2):
-                lev = min(l0 + step, nlev - 1)
-                wl = (1.0 - frac) if step == 0 else frac
-                if wl == 0.0:
+                w = weight[k] - w1 if step == 0 else w1
+                if w == 0.0:
                     continue
-                b, s, gx, gy = tap(sk, sb, srx, sry, sh, sw, lw, lh, offsets, lx, ly, lz, lev)
-                w00, w10, w01, w11, ws = bilinear(weight, b, s, gx, gy)
-                if ws > 0.0:
-                    f = wl / (ws * n_s)
-                    for c in range(c_n):
-                        out[t, c] += f * (
-                            w00 * values[b, c]
-                            + w10 * values[b + 1, c]
-                            + w01 * values[b + s, c]
-                            + w11 * values[b + s + 1, c]
-                        )
+                b, p, fx, fy = _level_tap(lw, lh, offsets, f, px, py, lev[k] + step)
+                w00, w10 = w * (1.0 - fx) * (1.0 - fy), w * fx * (1.0 - fy)
+                w01, w11 = w * (1.0 - fx) * fy, w * fx * fy
+                for c in range(c_n):
+                    acc[c] += (
+                        w00 * values[b, c]
+                        + w10 * values[b + 1, c]
+                        + w01 * values[b + p, c]
+                        + w11 * values[b + p + 1, c]
+                    )
+        for c in range(c_n):
+            out[t, c] = acc[c]
 
 
 @nb.njit(parallel=True, cache=True)
@@ -284,3 +298,100 @@ def ring_sums(data, cos_m, sin_m, out):
                     ss += row[j] * sin_m[m, j]
                 out[r, 2 * m, c] = sc
                 out[r, 2 * m + 1, c] = ss
+
+
+# Probabilists' Gauss-Hermite rule, 5 points: E f(X) for X ~ N(0, 1).
+_GH_X = np.array(
+    [-2.8569700138728056, -1.3556261799742659, 0.0, 1.3556261799742659, 2.8569700138728056],
+    np.float32,
+)
+_GH_W = np.array(
+    [
+        0.011257411327720689,
+        0.22207592200561266,
+        0.5333333333333333,
+        0.22207592200561266,
+        0.011257411327720689,
+    ],
+    np.float32,
+)
+
+
+@nb.njit(parallel=True, cache=True, fastmath=True)
+def lobe_sum(normals, cd, cv, cs, fd, fv, fsig, g_n, cos0, rim, horizon, tab, lap, out):
+    """Two-scale lobe sum ``Σ_j K(n·d_j) v_j`` for every normal, ``v = (LΩ, LΩ, LΩ, Ω)``.
+
+    ``cd (3, M), cv (4, M)`` are coarse texels (components first),
+    ``fd (3, M g), fv (4, M g)`` their fine children, ``g_n`` to a coarse
+    texel: a coarse texel within ``n·d > cos0``, or one the horizon may cross
+    (``|n·d| < rim``), is summed over its children, a farther one as itself.
+    A coarse texel whose energy spreads with variance ``4 s`` (``cs``: a quarter
+    of ``⟨|d − d_j|²⟩``) weighs ``K + s ∇²K``, the second-order mean of ``K``
+    over it; a fine one weighs ``K`` at its centroid, unless (``horizon``) it
+    lies within 3 ``fsig`` of the horizon: then it weighs the mean of ``K``
+    (0 below the horizon) over a normal spread of ``n·l`` with that deviation,
+    by 5-point Gauss-Hermite quadrature.  ``K`` and ``∇²K`` are
+    tabulated on ``sin(θ/2)`` over ``n·l ≥ 0`` (``tab[i]`` at
+    ``i / (len − 1) · √½``; 0 from the last entry, the horizon, on).  Two
+    passes per normal so that the long one, over every coarse texel,
+    vectorises: far texels, then the children of the near ones.
+    """
+    scale = np.float32((tab.size - 1) / np.sqrt(0.5))
+    top = np.float32(tab.size - 1)
+    q_max = np.int32(tab.size - 2)
+    half, zero = np.float32(0.5), np.float32(0.0)
+    lo, cut = np.float32(rim), np.float32(cos0)
+    cx, cy, cz = cd[0], cd[1], cd[2]
+    c0, c1, c2, c3 = cv[0], cv[1], cv[2], cv[3]
+    fx, fy, fz = fd[0], fd[1], fd[2]
+    f0, f1, f2, f3 = fv[0], fv[1], fv[2], fv[3]
+    m_n = cx.size
+    n_n = normals.shape[0]
+    chunk = 64
+    for b in nb.prange((n_n + chunk - 1) // chunk):
+        near = np.empty(m_n, np.int64)
+        for i in range(b * chunk, min(n_n, (b + 1) * chunk)):
+            nx, ny, nz = normals[i, 0], normals[i, 1], normals[i, 2]
+            a0 = a1 = a2 = a3 = zero
+            k_n = 0
+            for j in range(m_n):
+                c = nx * cx[j] + ny * cy[j] + nz * cz[j]
+                g = min(np.sqrt(max(half - half * c, zero)) * scale, top)
+                q = min(np.int32(g), q_max)
+                f = g - np.float32(q)
+                w = (
+                    tab[q]
+                    + f * (tab[q + 1] - tab[q])
+                    + cs[j] * (lap[q] + f * (lap[q + 1] - lap[q]))
+                )
+                w = max(w, zero) if c <= cut and (c >= lo or c <= -lo) else zero
+                a0 += w * c0[j]
+                a1 += w * c1[j]
+                a2 += w * c2[j]
+                a3 += w * c3[j]
+            for j in range(m_n):
+                c = nx * cx[j] + ny * cy[j] + nz * cz[j]
+                if (c > cut or c < lo) and c > -lo:
+                    near[k_n] = j
+                    k_n += 1
+            for r in range(k_n):
+                s = near[r] * g_n
+                for k in range(s, s + g_n):
+                    c = nx * fx[k] + ny * fy[k] + nz * fz[k]
+                    g = min(np.sqrt(max(half - half * c, zero)) * scale, top)
+                    q = min(np.int32(g), q_max)
+                    f = g - np.float32(q)
+                    w = tab[q] + f * (tab[q + 1] - tab[q])
+                    if horizon and abs(c) < 3.0 * fsig[k]:
+                        w = zero
+                        for h in range(5):
+                            ch = c + fsig[k] * _GH_X[h]
+                            gh = min(np.sqrt(max(half - half * ch, zero)) * scale, top)
+                            qh = min(np.int32(gh), q_max)
+                            fh = gh - np.float32(qh)
+                            w += _GH_W[h] * (tab[qh] + fh * (tab[qh + 1] - tab[qh]))
+                    a0 += w * f0[k]
+                    a1 += w * f1[k]
+                    a2 += w * f2[k]
+                    a3 += w * f3[k]
+            out[i, 0], out[i, 1], out[i, 2], out[i, 3] = a0, a1, a2, a3

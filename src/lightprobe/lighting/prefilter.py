@@ -17,16 +17,34 @@ of the angle between ``n`` and the incoming direction ``l``:
 
 The prefiltered radiance is ``L̃(n) = ∫ L(l) K dl / ∫ K dl``.
 
-``fis`` (default) draws the same ``N`` directions for every texel from a
-pdf proportional to ``K`` (inverse CDF of a fine table in θ, a Hammersley
-set), and reads each from a solid-angle-weighted pyramid of the source at
-``lod = ½ log2(Ω_s / Ω_p) + 1`` with ``Ω_s = 1/(N pdf)`` (*Křivánek &
-Colbert 2008, "Real-time Shading with Filtered Importance Sampling"*), so a
-65 000 sun leaves no fireflies; the few texels brighter than 16 x the mean
-(the sun itself) are not sampled at all but integrated exactly against the
-lobe, which sampling could not resolve.  ``exact`` sums ``K`` over every texel of a
-reduced source cube in float64: the reference.  Level 0 is the mirror
-image, area-filtered to size, not a blur.
+Three methods compute it:
+
+- ``direct`` (default) sums the lobe over every texel of a cube source
+  reduced until its texels are a fraction of the lobe's width, each texel at
+  the energy-weighted centroid of the source texels it holds (so a sun keeps
+  its exact position), with 4 x 4 blocks standing in for their texels far
+  from ``n`` where ``K`` varies slowly (derivation at :func:`_direct`).  It
+  has no sampling noise and no fireflies, and matches ``exact`` to well under
+  1 % on real maps, suns and studio softboxes included.
+- ``fis`` draws the same ``N`` directions for every texel from a pdf
+  proportional to ``K`` (inverse CDF of a fine table in θ, a Hammersley set),
+  and reads each from a solid-angle-weighted pyramid of the source at
+  ``lod = ½ log2(Ω_s / Ω_p) + ½`` with ``Ω_s = 1/(N pdf)`` (*Křivánek &
+  Colbert 2008, "Real-time Shading with Filtered Importance Sampling"*); the
+  few texels brighter than 16 x the mean (the sun) are not sampled but
+  integrated exactly against the lobe.  Its box filters blur sharp,
+  high-contrast content (a studio's softboxes on black: tens of % off in the
+  dark texels beside them), which ``direct`` does not.
+- ``exact`` sums ``K`` over every texel of a reduced source cube in float64,
+  at the texel centres: the reference.
+
+Level 0 is the mirror image, area-filtered to size, not a blur.
+
+References
+----------
+*Karis 2013, "Real Shading in Unreal Engine 4"*; *Walter et al. 2007,
+"Microfacet Models for Refraction through Rough Surfaces"*; *Křivánek &
+Colbert 2008, "Real-time Shading with Filtered Importance Sampling"*.
 """
 
 from __future__ import annotations
@@ -42,6 +60,7 @@ from .brdf_lut import hammersley
 
 LOBES = ("ggx", "charlie", "phong", "phongbrdf", "blinn", "blinnbrdf")
 SCHEDULES = ("linear", "filament")
+METHODS = ("direct", "fis", "exact")
 _N_THETA = 1 << 14
 #: Texels above this multiple of the mean |L| are integrated exactly, not sampled.
 _SPIKE = 16.0
@@ -51,6 +70,13 @@ _MAX_SAMPLES = 8192
 #: better against the exact filter at 256 samples).
 _LOD_BIAS = 0.5
 _THETA = np.linspace(0.0, np.pi, _N_THETA)
+#: ``direct``: fine texels about this fraction of the lobe's median angle wide,
+#: never coarser than _MIN_FINE² faces; coarse texels (blocks of fine ones)
+#: stand for them beyond _NEAR of their widths; K tabulated at _N_TAB points.
+_FINE = 0.4
+_MIN_FINE = 32
+_NEAR = 3.0
+_N_TAB = 4096
 
 
 def roughness_schedule(levels: int, schedule: str = "linear") -> list[float]:
@@ -110,7 +136,7 @@ def prefilter(
     levels: int | None = None,
     schedule: str = "linear",
     roughness: list[float] | None = None,
-    method: str = "fis",
+    method: str = "direct",
     samples: int = 256,
     source_size: int | None = None,
     gloss_scale: float = 10,
@@ -130,11 +156,12 @@ def prefilter(
         Default: down to 8² faces.
     schedule : {'linear', 'filament'}
         Roughness per level, unless ``roughness`` lists them.
-    method : {'fis', 'exact'}
-        Filtered importance sampling, or the brute-force reference.
+    method : {'direct', 'fis', 'exact'}
+        Two-scale sum over a reduced source, filtered importance sampling,
+        or the brute-force reference (see the module docstring).
     samples : int
-        FIS samples per texel at level 1; level ``l`` takes ``2^(l−1)`` times as
-        many (it has a quarter of the texels), up to 8192.
+        ``fis`` only: samples per texel at level 1; level ``l`` takes
+        ``2^(l−1)`` times as many (it has a quarter of the texels), up to 8192.
 
     Returns
     -------
@@ -145,8 +172,8 @@ def prefilter(
     """
     if lobe not in LOBES:
         raise LightprobeError(f"unknown lobe {lobe!r}; known: {', '.join(LOBES)}")
-    if method not in ("fis", "exact"):
-        raise LightprobeError(f"unknown prefilter method {method!r}; known: fis, exact")
+    if method not in METHODS:
+        raise LightprobeError(f"unknown prefilter method {method!r}; known: {', '.join(METHODS)}")
     cube = get_projection("cube")
     cube.shape(size)
     max_levels = max(int(np.log2(size)) - 2, 1)
@@ -162,7 +189,7 @@ def prefilter(
     else:
         rough = roughness_schedule(levels, schedule)
     src = env.to(cube, source_size or max(size, 8))
-    maps, info = [], []
+    maps, info, bins = [], [], None
     for lv in range(levels):
         n = max(size >> lv, 1)
         if lobe in ("ggx", "charlie"):
@@ -171,13 +198,16 @@ def prefilter(
             param = cmft_power(lobe, lv, levels, gloss_scale, gloss_bias)
             desc = {"specular_power": param}
         if lv == 0 and (lobe in ("ggx", "charlie") and param == 0):
-            level = env.to(cube, n)
+            level = src if src.size == n else env.to(cube, n)
+        elif method == "direct":
+            if bins is None:
+                bins = _bins(src)
+            level = EnvMap(_direct(bins, lobe_table(lobe, param), n).reshape(6, n, n, -1), cube)
         elif method == "fis":
             # Each level has a quarter of the texels of the one before and a
             # wider lobe: give it twice the samples, for half the cost.
-            level = _fis(
-                src, lobe_table(lobe, param), n, min(samples * 2 ** max(lv - 1, 0), _MAX_SAMPLES)
-            )
+            count = min(samples * 2 ** max(lv - 1, 0), _MAX_SAMPLES)
+            level = _fis(src, lobe_table(lobe, param), n, count)
         else:
             normals, _ = cube.directions(cube.shape(n))
             level = EnvMap(
@@ -199,30 +229,33 @@ def _fis(src: EnvMap, table: np.ndarray, n: int, samples: int) -> EnvMap:
     cos_t, sin_t, phi, pdf = _samples(table, samples)
     omega_p = 4 * np.pi / (6 * src.size**2)
     pdf = np.maximum(pdf, 1e-30)  # a lobe can vanish where a sample lands (charlie at 0)
-    lod = np.maximum(0.5 * np.log2(1.0 / (samples * pdf) / omega_p) + _LOD_BIAS, 0.0)
     nlev = rs.max_levels(src.shape)
+    lod = np.clip(0.5 * np.log2(1.0 / (samples * pdf) / omega_p) + _LOD_BIAS, 0.0, nlev - 1.0)
+    lev = np.minimum(np.floor(lod), nlev - 2).astype(np.int64)
+    frac = lod - lev
+    weight = np.full(samples, 1.0 / samples)
     area = src.solid_angles()
     limit = _SPIKE * np.einsum("fhw,fhwc->c", area, np.abs(src.faces)) / (4 * np.pi)
     limit = limit.astype(np.float32)
     values = rs.build_pyramid(src.faces, cube, nlev, limit)
-    lay = rs.source_layout(cube, src.shape, nlev)
     lw, lh, offsets = rs._level_tables(src.shape)
     out = np.empty((6 * n * n, src.channels), np.float32)
     dst = rs.grid(cube, (6, n, n))
     kl.fis_filter(
         values,
-        lay.weight,
-        rs.grid(cube, src.shape),
+        cube.basis_matrix(),
+        float(src.size),
         lw,
         lh,
         offsets,
-        nlev,
         dst,
         cos_t,
         sin_t,
         np.cos(phi),
         np.sin(phi),
-        lod,
+        weight,
+        lev,
+        frac,
         out,
     )
     bright = np.nonzero(np.any(src.faces > limit, axis=-1))
@@ -234,6 +267,134 @@ def _fis(src: EnvMap, table: np.ndarray, n: int, samples: int) -> EnvMap:
         kl.lobe_add(dst, dirs, excess.astype(np.float64), float(_THETA[1]), table, norm, acc)
         out = acc.astype(np.float32)
     return EnvMap(out.reshape(6, n, n, -1), cube)
+
+
+def _bins(src: EnvMap) -> dict:
+    """Every power-of-two reduction of a cube source: per texel ``(Σ LΩ..., ΣΩ)`` and
+    ``(Σ w d, Σ w)`` over its texels with ``w = (Σ_c |L_c| + ε) Ω``, by face size."""
+    area = src.solid_angles().astype(np.float64)
+    rad = src.faces.astype(np.float64)
+    val = np.concatenate([rad * area[..., None], area[..., None]], axis=-1)
+    eps = 1e-6 * float(np.sum(np.abs(val[..., :-1]))) / (4 * np.pi) + 1e-300
+    w = (np.sum(np.abs(rad), axis=-1) + eps) * area
+    wd = np.concatenate([w[..., None] * src.directions(), w[..., None]], axis=-1)
+    out = {src.size: (val, wd)}
+    n = src.size
+    while n % 2 == 0 and n > 2:
+        n //= 2
+        val = val.reshape(6, n, 2, n, 2, -1).sum(axis=(2, 4))
+        wd = wd.reshape(6, n, 2, n, 2, 4).sum(axis=(2, 4))
+        out[n] = (val, wd)
+    return out
+
+
+def _laplacian(table: np.ndarray) -> np.ndarray:
+    """The zonal Laplacian ``∇²K = K'' + cot θ K'`` (``2K''`` on the axis), 0 where
+    the horizon's kink makes it meaningless."""
+    d1 = np.gradient(table, _THETA)
+    d2 = np.gradient(d1, _THETA)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lap = d2 + np.where(_THETA > 0, d1 / np.tan(_THETA), d2)
+    lap[_THETA >= np.pi / 2 - 3 * _THETA[1]] = 0.0
+    return lap
+
+
+def _centroids(wd: np.ndarray):
+    """Unit mean directions and a quarter of the spread ``⟨|d − d̄|²⟩ = 2 (1 − R)``
+    of ``(Σ w d, Σ w)`` rows."""
+    norm = np.linalg.norm(wd[..., :3], axis=-1)
+    spread = 2 * np.clip(1 - norm / wd[..., 3], 0, None)
+    return wd[..., :3] / norm[..., None], spread / 4
+
+
+def _direct(bins: dict, table: np.ndarray, n: int) -> np.ndarray:
+    """The lobe summed over a reduced source at two scales, ``(6 n², C)`` float32.
+
+    Derivation.  ``L̃(n) = ∫ L K dω / ∫ K dω``.  Cut the sphere into the fine
+    texels ``j`` of a reduced source; with ``L`` and ``K`` nearly constant
+    over each, ``∫ L K dω ≈ Σ_j K(n·d_j) (LΩ)_j``, and placing ``d_j`` at the
+    energy-weighted centroid of the source texels it holds (:func:`_bins`)
+    removes the first-order error of that (a sun in a texel's corner).  The
+    fine texels are ``_FINE`` x the lobe's median angle wide (at least
+    ``_MIN_FINE``² faces).  Farther than ``_NEAR`` of its widths from ``n``,
+    where ``K`` varies slowly, a coarse texel (a block of fine ones, at its
+    own centroid) stands for its children, unless the horizon crosses it
+    where the lobe has weight there.  Its energy spreads around its centroid
+    (``⟨|d − d_j|²⟩ = 4 s_j``), and a lobe's tail is convex, so ``K`` at the
+    centroid alone would come out low: to second order the mean of ``K`` over
+    it is ``K + s_j ∇²K``.  Normalising by the same sum over ``Ω`` keeps a
+    constant map constant:
+
+        L̃(n) = Σ_j w_j (LΩ)_j / Σ_j w_j Ω_j,
+        w_j = K(n·d_j) (fine),  K(n·d_j) + s_j ∇²K(n·d_j) (coarse).
+    """
+    dens = table * 2 * np.pi * np.sin(_THETA)
+    cdf = np.cumsum(dens)
+    median = float(np.interp(0.5 * cdf[-1], cdf, _THETA))
+    sizes = sorted(bins)
+    fine = next((s for s in sizes if s >= max(2.0 / (_FINE * median), _MIN_FINE)), sizes[-1])
+    # About 6 _NEAR² coarse texels are near, each opened into (fine/coarse)²:
+    # the coarse size that costs least per output texel.
+    coarse = min(
+        (s for s in sizes if fine % s == 0),
+        key=lambda s: 6 * s * s + 6 * _NEAR**2 * (fine // s) ** 2,
+    )
+    val, wd = bins[fine]
+    g = fine // coarse
+    c_n = val.shape[-1] - 1
+    fv = val.reshape(6, coarse, g, coarse, g, c_n + 1).transpose(0, 1, 3, 2, 4, 5)
+    fd = wd.reshape(6, coarse, g, coarse, g, 4).transpose(0, 1, 3, 2, 4, 5)
+    fv = fv.reshape(-1, g * g, c_n + 1)
+    fd = fd.reshape(-1, g * g, 4)
+    cd, cs = _centroids(fd.sum(axis=1))
+    cv = fv.sum(axis=1)
+    fd, fs = _centroids(fd)
+    width = 2.0 / coarse  # a coarse texel's angular width at most
+    band = 1.5 * width
+    # Coarse texels only where K changes by at most 1/_NEAR of itself across
+    # one (4/θ for a GGX tail: from _NEAR widths out) or is negligible, up to
+    # the horizon's band; a steep tail (a cosine power) keeps the fine ones.
+    slope = np.abs(np.gradient(table, _THETA)) * width
+    bad = (slope > 4 / _NEAR * table) & (table > 1e-7 * table.max()) & (_THETA < np.pi / 2 - band)
+    theta0 = max(_NEAR * width, _THETA[np.nonzero(bad)[0][-1] + 1] if bad.any() else 0.0)
+    cos0 = np.cos(theta0) if theta0 < np.pi else -2.0
+    heavy = np.interp(np.pi / 2 - band, _THETA, cdf) < (1 - 1e-4) * cdf[-1]
+    rim = np.sin(band) if heavy else 0.0
+    t = np.linspace(0.0, np.sqrt(0.5), _N_TAB)
+    tab, lap = (
+        np.interp(2 * np.arcsin(t), _THETA, k).astype(np.float32)
+        for k in (table, _laplacian(table))
+    )
+    tab[-1] = lap[-1] = 0.0
+    cube = get_projection("cube")
+    normals = cube.directions(cube.shape(n))[0].reshape(-1, 3).astype(np.float32)
+    f32 = np.float32
+    fd_t = np.ascontiguousarray(fd.reshape(-1, 3).T, f32)
+    cd_t = np.ascontiguousarray(cd.T, f32)
+    out = np.empty((len(normals), c_n), np.float32)
+    sums = np.empty((len(normals), 4), np.float32)
+    for c0 in range(0, c_n, 3):
+        ch = list(range(c0, min(c0 + 3, c_n)))
+        pick = ch + [c_n] * (4 - len(ch))  # pad with Ω, the last lane is Ω
+        kl.lobe_sum(
+            normals,
+            cd_t,
+            np.ascontiguousarray(cv[:, pick].T, f32),
+            cs.astype(f32),
+            fd_t,
+            np.ascontiguousarray(fv[:, :, pick].reshape(-1, 4).T, f32),
+            np.sqrt(2 * fs).reshape(-1).astype(f32),  # deviation of n·d across a texel
+            g * g,
+            float(cos0),
+            float(rim),
+            bool(heavy),
+            tab,
+            lap,
+            sums,
+        )
+        den = np.where(sums[:, 3:] > 0, sums[:, 3:], np.inf)
+        out[:, ch] = sums[:, : len(ch)] / den
+    return out
 
 
 def exact(
