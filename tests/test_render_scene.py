@@ -259,3 +259,29 @@ def test_cli_reports_split_sum_against_reference(tmp_path, capsys):
     )
     err = capsys.readouterr().err
     assert rc == 0 and "split sum vs reference (16 spp)" in err and out.exists()
+
+
+def test_normal_map_images_read_as_stored(tmp_path):
+    from PIL import Image as PILImage
+
+    from lightprobe.render.normalmap import load_normal_map
+
+    c = np.zeros((4, 8, 3), np.uint8)
+    c[..., 0], c[..., 1], c[..., 2] = 128, 200, 230  # (0.004, 0.57, 0.80) in [-1, 1]
+    PILImage.fromarray(c).save(tmp_path / "n.png")
+    nm = load_normal_map(str(tmp_path / "n.png"))
+    np.testing.assert_allclose(nm.image[0, 0], c[0, 0] / 127.5 - 1, atol=2e-3)
+    n = nm.tangent_normals(np.array([[0.3, 0.6]]))
+    np.testing.assert_allclose(np.linalg.norm(n), 1.0)
+    PILImage.fromarray(np.zeros((4, 4, 3), np.uint8) + 127).save(tmp_path / "grey.png")
+    with pytest.raises(LightprobeError, match="not a normal map"):
+        load_normal_map(str(tmp_path / "grey.png"))
+
+
+def test_cli_options_override_the_scene_file(tmp_path):
+    scene = tmp_path / "s.toml"
+    scene.write_text('[render]\nsize = "20x10"\n\n[[objects]]\nmesh = "cube"\n')
+    out = tmp_path / "s.exr"
+    res = CliRunner().invoke(cli, ["render", "--scene", str(scene), str(out), "--size", "12x8"])
+    assert res.exit_code == 0, res.output
+    assert read_image(out).pixels.shape[:2] == (8, 12)

@@ -72,8 +72,14 @@ def load_normal_map(path: str, repeat: float = 1.0) -> NormalMap:
     if img.format in _LDR:
         c = linear_to_srgb(c.astype(np.float32)).astype(np.float64)  # undo the sRGB decode
     n = 2 * c - 1
-    if not np.all(np.isfinite(n)) or np.any(np.linalg.norm(n, axis=-1) < 1e-3):
+    length = np.linalg.norm(n, axis=-1)
+    if not np.all(np.isfinite(n)) or np.any(length < 1e-3):
         raise LightprobeError(f"{path}: not a normal map (texels of zero length or not finite)")
+    median = float(np.median(length))
+    if not 0.7 <= median <= 1.3:
+        raise LightprobeError(
+            f"{path}: not a normal map (median texel length {median:.3f}, expected about 1)"
+        )
     return NormalMap(n, repeat=float(repeat))
 
 
