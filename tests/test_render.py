@@ -308,3 +308,7 @@ def test_render_refuses_what_does_not_fit_in_memory():
         render(scene, 16384, 16384, spp=256)
     with pytest.raises(LightprobeError, match="shading must be"):
         render(scene, 8, 8, shading="flat")
+    with pytest.raises(LightprobeError, match="vertex"):
+        render(scene, 8, 8, shading="vertex", reference=16)
+    with pytest.raises(LightprobeError, match="at least 1"):
+        render(scene, 8, 8, reference=0)

@@ -110,6 +110,13 @@ def render(
         raise LightprobeError(f"shading must be pixel or vertex, got {shading!r}")
     if not isinstance(bounces, (int, np.integer)) or not 0 <= bounces <= 8:
         raise LightprobeError(f"--bounces must be 0..8, got {bounces!r}")
+    if reference is not None:
+        if isinstance(reference, bool) or not isinstance(reference, (int, np.integer)):
+            raise LightprobeError(f"--reference takes a number of samples, got {reference!r}")
+        if reference < 1:
+            raise LightprobeError(f"--reference needs at least 1 sample, got {reference}")
+        if shading == "vertex":
+            raise LightprobeError("--reference shades per pixel; it cannot be used with vertex")
     k = check_spp(spp)
     check_memory(
         _BYTES_PER_SAMPLE * width * height * k * k,
