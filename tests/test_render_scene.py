@@ -129,7 +129,7 @@ def test_bad_meshes_get_clear_errors():
 
 
 def test_mesh_files_through_trimesh(tmp_path):
-    trimesh = pytest.importorskip("trimesh")
+    import trimesh
     box = trimesh.creation.box((2.0, 2.0, 2.0))
     for ext in (".obj", ".ply", ".stl", ".glb"):
         p = tmp_path / f"box{ext}"
