@@ -238,31 +238,52 @@ def apply_operator(ptr, idx, w, data, spk, delta, scale, out):
     channel); a row whose index range holds none of them skips the lookup.
     """
     c_n = data.shape[1]
-    n_spk = spk.size
     for t in nb.prange(ptr.size - 1):
         k0, k1 = ptr[t], ptr[t + 1]
-        if c_n == 3:
-            s0 = s1 = s2 = np.float32(0.0)
-            for k in range(k0, k1):
-                j, wk = idx[k], w[k]
-                s0 += wk * data[j, 0]
-                s1 += wk * data[j, 1]
-                s2 += wk * data[j, 2]
-            out[t, 0], out[t, 1], out[t, 2] = s0, s1, s2
-        else:
-            for c in range(c_n):
-                out[t, c] = 0.0
-            for k in range(k0, k1):
-                j, wk = idx[k], w[k]
-                for c in range(c_n):
-                    out[t, c] += wk * data[j, c]
-        if n_spk and k1 > k0:
-            q = np.searchsorted(spk, idx[k0])
-            if q < n_spk and spk[q] <= idx[k1 - 1]:
+        hit = _spike_range(spk, idx, k0, k1)
+        if c_n == 3:  # RGB: scalar sums, one write per texel
+            if k1 - k0 == 4:  # a single bilinear tap, most rows: unrolled (1.25x)
+                j0, j1, j2, j3 = idx[k0], idx[k0 + 1], idx[k0 + 2], idx[k0 + 3]
+                w0, w1, w2, w3 = w[k0], w[k0 + 1], w[k0 + 2], w[k0 + 3]
+                s0 = w0 * data[j0, 0] + w1 * data[j1, 0] + w2 * data[j2, 0] + w3 * data[j3, 0]
+                s1 = w0 * data[j0, 1] + w1 * data[j1, 1] + w2 * data[j2, 1] + w3 * data[j3, 1]
+                s2 = w0 * data[j0, 2] + w1 * data[j1, 2] + w2 * data[j2, 2] + w3 * data[j3, 2]
+            else:
+                s0 = s1 = s2 = np.float32(0.0)
+                for k in range(k0, k1):
+                    j, wk = idx[k], w[k]
+                    s0 += wk * data[j, 0]
+                    s1 += wk * data[j, 1]
+                    s2 += wk * data[j, 2]
+            if hit:
                 for k in range(k0, k1):
                     q = np.searchsorted(spk, idx[k])
-                    if q < n_spk and spk[q] == idx[k]:
-                        for c in range(c_n):
-                            out[t, c] += w[k] * delta[q, c]
+                    if q < spk.size and spk[q] == idx[k]:
+                        s0 += w[k] * delta[q, 0]
+                        s1 += w[k] * delta[q, 1]
+                        s2 += w[k] * delta[q, 2]
+            out[t, 0], out[t, 1], out[t, 2] = s0 * scale[0], s1 * scale[1], s2 * scale[2]
+            continue
+        for c in range(c_n):
+            out[t, c] = 0.0
+        for k in range(k0, k1):
+            j, wk = idx[k], w[k]
+            for c in range(c_n):
+                out[t, c] += wk * data[j, c]
+        if hit:
+            for k in range(k0, k1):
+                q = np.searchsorted(spk, idx[k])
+                if q < spk.size and spk[q] == idx[k]:
+                    for c in range(c_n):
+                        out[t, c] += w[k] * delta[q, c]
         for c in range(c_n):
             out[t, c] *= scale[c]
+
+
+@nb.njit(cache=True, inline="always")
+def _spike_range(spk, idx, k0, k1):
+    """Whether some bright texel ``spk`` lies in the index range of row ``k0:k1``."""
+    if spk.size == 0 or k1 <= k0:
+        return False
+    q = np.searchsorted(spk, idx[k0])
+    return q < spk.size and spk[q] <= idx[k1 - 1]
