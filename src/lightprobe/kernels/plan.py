@@ -1,4 +1,5 @@
-"""Building conversion plans: footprints, sample grids and bilinear taps.
+"""Building conversion plans: footprints, sample grids, bilinear taps, and the taps
+expanded into a sparse operator over level-0 source texels.
 
 See :mod:`lightprobe.resample` for what a plan is and why; this module is
 the arithmetic, per output texel, in parallel.  A "grid" below is the tuple

@@ -1,4 +1,5 @@
-"""Kernels of the conversion engine: pyramid build, seam fill, plan apply."""
+"""Kernels of the conversion engine: pyramid build and seam fill (for point lookups
+and the lighting code), source statistics, and the sparse plan operator applied."""
 
 from __future__ import annotations
 
