@@ -45,7 +45,7 @@ class Camera:
     Examples
     --------
     >>> cam = Camera()
-    >>> cam.forward.tolist(), cam.right.tolist()
+    >>> (cam.forward + 0.0).tolist(), (cam.right + 0.0).tolist()
     ([0.0, 0.0, -1.0], [1.0, 0.0, 0.0])
     """
 
