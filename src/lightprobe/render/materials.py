@@ -87,7 +87,7 @@ class Material:
     f0: tuple | None = None
     fresnel: str = "none"
     ior: float = 1.5
-    eta: tuple = (0.155, 0.424, 1.383)  # gold, at 650, 550, 450 nm
+    eta: tuple = (0.155, 0.424, 1.383)  # roughly gold at 650, 550, 450 nm
     k: tuple = (3.602, 2.346, 1.770)
     tint: tuple = (1.0, 1.0, 1.0)
     extra: dict = field(default_factory=dict, compare=False)
