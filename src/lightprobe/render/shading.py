@@ -93,7 +93,10 @@ class Lighting:
     env : EnvMap
         Radiance; at least three channels are used (one is repeated).
     glossy_size : int
-        Face edge of the prefiltered chain's level 0 (a power of two).
+        Face edge of the prefiltered chain's level 0 (a power of two).  256
+        keeps the roughness-0.1 level at 128² faces, fine enough for a sun's
+        highlight (at 128 the split sum of ``metal:0.1`` under the sky is 20%
+        off the Monte Carlo reference, at 256 9%).
     glossy_levels : int
         Levels of the chain (roughness by Filament's schedule).
     samples : int
@@ -109,8 +112,8 @@ class Lighting:
         self,
         env: EnvMap,
         *,
-        glossy_size: int = 128,
-        glossy_levels: int = 6,
+        glossy_size: int = 256,
+        glossy_levels: int = 7,
         samples: int = 64,
         irradiance_method: str = "sh",
         prefilter_method: str = "fis",

@@ -20,7 +20,7 @@ SPHERES = ("mirror", "metal:0.15", "metal:0.4", "plastic:0.3", "plastic:0.7", "d
 
 def showcase(env: EnvMap, height: int = 160, spp: int = 4) -> list[tuple[str, np.ndarray]]:
     """``(name, image)`` for each render (linear radiance, ``height`` pixels tall)."""
-    lighting = Lighting(env)
+    lighting = Lighting(env, glossy_size=128, glossy_levels=6)  # thumbnails: half the cost
     n = len(SPHERES)
     row = [
         Instance(
