@@ -9,17 +9,18 @@ Everything is measured in one run. See the "Lighting" section of
 1. Speed, on one 2048 x 1024 lat-long (rooitou_park_1k upsampled x2 with
    ``env.to('latlong', 2048)``, or ``lightprobe.sky(2048)`` without the shared
    data): SH9 projection, the 32² irradiance cube from SH, the GGX prefilter
-   chain to 256² faces (``fis``), the same chain by ``exact`` at 64², and
-   ``dfg_lut(128)``. The first call of each case in this process is reported
-   on its own ("first"). The warm repeats are interleaved: each round runs
+   chain to 256² faces (``direct``, the default, and ``fis``), the same chain
+   by ``exact`` at 64², and ``dfg_lut(128)``. The first call of each case in
+   this process is reported on its own ("first"). The warm repeats are interleaved: each round runs
    every case that still needs a repeat, so a burst of load hits all cases.
    "warm" is the median of the rounds.
-2. Accuracy of ``prefilter(method='fis')`` against
-   ``prefilter.exact(..., source_size=128)``. For each map and level, about
+2. Accuracy of ``prefilter()`` (``--method``, default ``direct``) against
+   ``prefilter.exact(..., source_size=128)``, on every map of
+   ../shared/data/latlong (``*.hdr``, ``*.exr``). For each map and level, about
    ``--texels`` random texels of the level are compared by luminance
-   (Rec. 709), with ``rel = (L_fis - L_exact) / L_exact``. The table gives the
+   (Rec. 709), with ``rel = (L - L_exact) / L_exact``. The table gives the
    RMS of ``rel``, the worst ``|rel|``, the mean ``rel`` (the bias) and the
-   worst ``|L_fis - L_exact|`` over the mean ``L_exact`` of the subset. On
+   worst ``|L - L_exact|`` over the mean ``L_exact`` of the subset. On
    rooitou and on the map with the worst level-1 RMS, a second reference
    (``source_size=256``) measures the reference's own error at the same texels.
 """
@@ -169,9 +170,15 @@ def speed(big, quick: bool, repeats: int | None):
             n,
         ),
         (
-            "prefilter ggx fis 256, 6 levels (full chain)",
+            "prefilter ggx direct 256, 6 levels (full chain, default)",
             1000,
             lambda: pf.prefilter(big, lobe="ggx", size=256),
+            n_slow,
+        ),
+        (
+            "prefilter ggx fis 256, 6 levels (full chain)",
+            None,
+            lambda: pf.prefilter(big, lobe="ggx", size=256, method="fis"),
             n_slow,
         ),
         (
@@ -217,7 +224,7 @@ def speed(big, quick: bool, repeats: int | None):
 # ----------------------------------------------------------------- accuracy
 def luminance(rgb: np.ndarray) -> np.ndarray:
     rgb = np.asarray(rgb, np.float64)
-    return rgb[..., :3] @ REC709 if rgb.shape[-1] >= 3 else rgb[..., 0]
+    return rgb[..., :3] @ REC709 if rgb.shape[-1] >= 3 else rgb[..., 0]  # RGBA: alpha dropped
 
 
 def level_texels(n: int, k: int, rng) -> tuple[np.ndarray, np.ndarray]:
@@ -238,13 +245,13 @@ def rel_stats(l_fis, l_ref):
     )
 
 
-def accuracy(maps: list[Path], k: int, seed: int = 1):
+def accuracy(maps: list[Path], k: int, method: str, seed: int = 1):
     rows, per_level, kept = [], {}, {}
     for path in maps:
         try:
             env = lightprobe.load(path)
             t = time.perf_counter()
-            levels, info = pf.prefilter(env, lobe="ggx", size=256)
+            levels, info = pf.prefilter(env, lobe="ggx", size=256, method=method)
             t_fis = time.perf_counter() - t
         except Exception as exc:
             failed(f"prefilter {path.name}", exc)
@@ -280,7 +287,7 @@ def accuracy(maps: list[Path], k: int, seed: int = 1):
             per_level.setdefault((lv, r, n), []).append((path.name, rms, worst))
             kept.setdefault(path, []).append((lv, r, n, dirs, l_fis, l_ref))
         print(
-            f"  {path.name}: fis chain {t_fis:.1f} s, "
+            f"  {path.name}: {method} chain {t_fis:.1f} s, "
             f"exact references {time.perf_counter() - t:.1f} s",
             flush=True,
         )
@@ -362,6 +369,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=None, help="warm repeats of every case")
     ap.add_argument("--texels", type=int, default=500, help="texels per level for accuracy")
     ap.add_argument("--no-accuracy", action="store_true")
+    ap.add_argument("--method", default="direct", choices=pf.METHODS[:2], help="for accuracy")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     print(header(), flush=True)
@@ -373,16 +381,16 @@ def main(argv=None) -> int:
     result = speed(big, args.quick, args.repeats)
     print(result, flush=True)
     if not args.no_accuracy:
-        maps = sorted(DATA.glob("*.hdr")) if DATA.exists() else []
+        maps = sorted([*DATA.glob("*.hdr"), *DATA.glob("*.exr")]) if DATA.exists() else []
         if args.quick:
             maps = [p for p in maps if p.name in QUICK_MAPS]
         print(
-            f"\nAccuracy of prefilter ggx fis (size 256, 256 samples) against "
+            f"\nAccuracy of prefilter ggx {args.method} (size 256) against "
             f"exact(source_size=128), luminance, ~{args.texels} random texels per level; "
             f"maps at their own resolution"
         )
         if maps:
-            print(accuracy(maps, args.texels), flush=True)
+            print(accuracy(maps, args.texels, args.method), flush=True)
         else:
             print(f"  skipped: no maps in {DATA}")
     if FAILURES:

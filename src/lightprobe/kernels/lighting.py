@@ -380,16 +380,24 @@ def lobe_sum(normals, cd, cv, cs, fd, fv, fsig, g_n, cos0, rim, horizon, tab, la
                     c = nx * fx[k] + ny * fy[k] + nz * fz[k]
                     g = min(np.sqrt(max(half - half * c, zero)) * scale, top)
                     q = min(np.int32(g), q_max)
-                    f = g - np.float32(q)
-                    w = tab[q] + f * (tab[q + 1] - tab[q])
-                    if horizon and abs(c) < 3.0 * fsig[k]:
-                        w = zero
-                        for h in range(5):
-                            ch = c + fsig[k] * _GH_X[h]
-                            gh = min(np.sqrt(max(half - half * ch, zero)) * scale, top)
-                            qh = min(np.int32(gh), q_max)
-                            fh = gh - np.float32(qh)
-                            w += _GH_W[h] * (tab[qh] + fh * (tab[qh + 1] - tab[qh]))
+                    w = tab[q] + (g - np.float32(q)) * (tab[q + 1] - tab[q])
+                    a0 += w * f0[k]
+                    a1 += w * f1[k]
+                    a2 += w * f2[k]
+                    a3 += w * f3[k]
+                if not horizon:
+                    continue
+                for k in range(s, s + g_n):  # the few the horizon crosses: mean - centre
+                    c = nx * fx[k] + ny * fy[k] + nz * fz[k]
+                    if abs(c) >= 3.0 * fsig[k]:
+                        continue
+                    w = zero
+                    for h in range(6):
+                        ch = c + fsig[k] * _GH_X[h] if h < 5 else c
+                        g = min(np.sqrt(max(half - half * ch, zero)) * scale, top)
+                        q = min(np.int32(g), q_max)
+                        kh = tab[q] + (g - np.float32(q)) * (tab[q + 1] - tab[q])
+                        w += _GH_W[h] * kh if h < 5 else -kh
                     a0 += w * f0[k]
                     a1 += w * f1[k]
                     a2 += w * f2[k]

@@ -77,6 +77,8 @@ _FINE = 0.4
 _MIN_FINE = 32
 _NEAR = 3.0
 _N_TAB = 4096
+#: ``direct`` sums every fine texel for every output texel up to this many terms.
+_BRUTE = 5e7
 
 
 def roughness_schedule(levels: int, schedule: str = "linear") -> list[float]:
@@ -335,10 +337,13 @@ def _direct(bins: dict, table: np.ndarray, n: int) -> np.ndarray:
     fine = next((s for s in sizes if s >= max(2.0 / (_FINE * median), _MIN_FINE)), sizes[-1])
     # About 6 _NEAR² coarse texels are near, each opened into (fine/coarse)²:
     # the coarse size that costs least per output texel.
+    # Small levels afford the fine texels everywhere (one scale).
     coarse = min(
         (s for s in sizes if fine % s == 0),
         key=lambda s: 6 * s * s + 6 * _NEAR**2 * (fine // s) ** 2,
     )
+    if 36 * n * n * fine * fine <= _BRUTE:
+        coarse = fine
     val, wd = bins[fine]
     g = fine // coarse
     c_n = val.shape[-1] - 1
@@ -350,7 +355,7 @@ def _direct(bins: dict, table: np.ndarray, n: int) -> np.ndarray:
     cv = fv.sum(axis=1)
     fd, fs = _centroids(fd)
     width = 2.0 / coarse  # a coarse texel's angular width at most
-    band = 1.5 * width
+    band = 1.5 * width  # the horizon's band, where the rim rule below decides
     # Coarse texels only where K changes by at most 1/_NEAR of itself across
     # one (4/θ for a GGX tail: from _NEAR widths out) or is negligible, up to
     # the horizon's band; a steep tail (a cosine power) keeps the fine ones.
@@ -359,7 +364,7 @@ def _direct(bins: dict, table: np.ndarray, n: int) -> np.ndarray:
     theta0 = max(_NEAR * width, _THETA[np.nonzero(bad)[0][-1] + 1] if bad.any() else 0.0)
     cos0 = np.cos(theta0) if theta0 < np.pi else -2.0
     heavy = np.interp(np.pi / 2 - band, _THETA, cdf) < (1 - 1e-4) * cdf[-1]
-    rim = np.sin(band) if heavy else 0.0
+    rim = np.sin(0.75 * width) if heavy else 0.0  # a coarse texel's reach from its centroid
     t = np.linspace(0.0, np.sqrt(0.5), _N_TAB)
     tab, lap = (
         np.interp(2 * np.arcsin(t), _THETA, k).astype(np.float32)
