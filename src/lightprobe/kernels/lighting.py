@@ -239,11 +239,16 @@ def sh_eval(x, y, z, bands, norm, out):
         c, s = c * x - s * y, c * y + s * x
 
 
-@nb.njit(parallel=True, cache=True)
-def sh_basis_many(d, bands, norm, out):
+def _sh_basis_rows(d, bands, norm, out):
     """:func:`sh_eval` at every direction ``d (N, 3)`` into ``out (N, bands²)``."""
     for i in nb.prange(d.shape[0]):
         sh_eval(d[i, 0], d[i, 1], d[i, 2], bands, norm, out[i])
+
+
+#: In parallel, and serially for a few thousand directions, where waking the
+#: worker threads costs more than the work.
+sh_basis_many = nb.njit(parallel=True, cache=True)(_sh_basis_rows)
+sh_basis_few = nb.njit(cache=True)(_sh_basis_rows)
 
 
 @nb.njit(parallel=True, cache=True)

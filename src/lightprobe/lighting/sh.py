@@ -66,7 +66,8 @@ def sh_basis(d: np.ndarray, bands: int = 3) -> np.ndarray:
     d = np.asarray(d, np.float64)
     flat = np.ascontiguousarray(d.reshape(-1, 3))
     out = np.empty((len(flat), bands * bands))
-    kl.sh_basis_many(flat, bands, _norms(bands), out)
+    kernel = kl.sh_basis_many if len(flat) * bands * bands > 1 << 18 else kl.sh_basis_few
+    kernel(flat, bands, _norms(bands), out)
     return out.reshape(*d.shape[:-1], bands * bands)
 
 
