@@ -130,6 +130,7 @@ def test_bad_meshes_get_clear_errors():
 
 def test_mesh_files_through_trimesh(tmp_path):
     import trimesh
+
     box = trimesh.creation.box((2.0, 2.0, 2.0))
     for ext in (".obj", ".ply", ".stl", ".glb"):
         p = tmp_path / f"box{ext}"
