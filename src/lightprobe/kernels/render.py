@@ -211,21 +211,27 @@ def rasterize(scr, tri_obj, obj_sphere, obj_inv, cam, width, height, band, tri, 
                     b2[j, i] = l2 * w2 / iw
 
 
-@nb.njit(cache=True)
+@nb.njit(parallel=True, cache=True)
 def compact(tri):
     """Covered samples ``(row, column, triangle)`` and their flat pixel indices,
-    then the uncovered ``(row, column)`` and theirs, in row-major order."""
+    then the uncovered ``(row, column)`` and theirs, in row-major order (rows
+    counted, then filled, in parallel)."""
     h, w = tri.shape
-    n = 0
-    for j in range(h):
+    covered = np.zeros(h + 1, np.int64)
+    for j in nb.prange(h):
+        n = 0
         for i in range(w):
             n += tri[j, i] >= 0
+        covered[j + 1] = n
+    start = np.cumsum(covered)
+    n = start[-1]
     samples = np.empty((n, 3), np.int64)
     pix = np.empty(n, np.int64)
     bg = np.empty((h * w - n, 2), np.int64)
     bg_pix = np.empty(h * w - n, np.int64)
-    a = b = 0
-    for j in range(h):
+    for j in nb.prange(h):
+        a = start[j]
+        b = j * w - start[j]
         for i in range(w):
             t = tri[j, i]
             if t >= 0:

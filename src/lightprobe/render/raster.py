@@ -135,7 +135,7 @@ def rasterize(world: World, camera: Camera, width: int, height: int) -> Fragment
     scr[..., 2] = 1 / w
     tri_obj = world.face_obj[src]
     cam = camera.ray_table(aspect)
-    tri = np.full((height, width), -1, np.int64)
+    tri = np.full((height, width), -1, np.int32)
     b1 = np.empty((height, width), np.float32)
     b2 = np.empty((height, width), np.float32)
     eye = np.append(camera.eye, 1.0)
