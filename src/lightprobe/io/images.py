@@ -332,6 +332,8 @@ def _encode_ldr(pixels: np.ndarray, dtype: str, exposure: float, method: str) ->
 
 
 def _clamp_half(data: np.ndarray, name: str) -> np.ndarray:
+    if data.size and -HALF_MAX <= data.min() and data.max() <= HALF_MAX:
+        return data  # the usual case, without full-size temporaries (NaN fails the test)
     over = np.isfinite(data) & (np.abs(data) > HALF_MAX)
     n = int(np.count_nonzero(over))
     if n:
