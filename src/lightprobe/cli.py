@@ -618,7 +618,13 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
 
 
 def run() -> None:
-    """Console-script entry point."""
+    """Console-script entry point.
+
+    numba checks for BLAS (by importing ``scipy.linalg``, ~0.15 s) the first
+    time it loads any kernel; lightprobe's kernels use no BLAS, so the command
+    tells numba there is none.  Only this process, never a library user's.
+    """
+    sys.modules.setdefault("scipy.linalg.cython_blas", None)
     sys.exit(main())
 
 
