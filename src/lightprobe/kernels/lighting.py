@@ -355,12 +355,14 @@ def lobe_sum(normals, cd, cv, cs, fd, fv, fsig, g_n, cos0, rim, horizon, tab, la
     chunk = 64
     for b in nb.prange((n_n + chunk - 1) // chunk):
         near = np.empty(m_n, np.int64)
+        dots = np.empty(m_n, np.float32)
         for i in range(b * chunk, min(n_n, (b + 1) * chunk)):
             nx, ny, nz = normals[i, 0], normals[i, 1], normals[i, 2]
             a0 = a1 = a2 = a3 = zero
             k_n = 0
             for j in range(m_n):
                 c = nx * cx[j] + ny * cy[j] + nz * cz[j]
+                dots[j] = c
                 g = min(np.sqrt(max(half - half * c, zero)) * scale, top)
                 q = min(np.int32(g), q_max)
                 f = g - np.float32(q)
@@ -375,7 +377,7 @@ def lobe_sum(normals, cd, cv, cs, fd, fv, fsig, g_n, cos0, rim, horizon, tab, la
                 a2 += w * c2[j]
                 a3 += w * c3[j]
             for j in range(m_n):
-                c = nx * cx[j] + ny * cy[j] + nz * cz[j]
+                c = dots[j]
                 if (c > cut or c < lo) and c > -lo:
                     near[k_n] = j
                     k_n += 1
