@@ -31,6 +31,18 @@ def _vec(name: str, text: str) -> tuple[float, float, float]:
     return v
 
 
+def _exposure(value, image: np.ndarray) -> float:
+    """Stops: a number, or ``auto``: the log-average (Reinhard's key) luminance to 0.18."""
+    if str(value).strip().lower() != "auto":
+        try:
+            return float(value)
+        except ValueError:
+            raise LightprobeError(f"--exposure expects stops or auto, got {value!r}") from None
+    lum = image[..., :3] @ np.array([0.2126, 0.7152, 0.0722], np.float32)
+    key = float(np.exp(np.mean(np.log(np.maximum(lum, 0) + 1e-4))))
+    return float(np.log2(0.18 / key)) if key > 1e-3 else 0.0
+
+
 def _environment(spec: str | None, reading, env_opts: dict | None = None):
     from .cli import step
     from .generate import sky
@@ -81,7 +93,12 @@ def _command() -> click.Command:
     @click.option("--size", default="512x512", show_default=True, help="WxH pixels.")
     @click.option("--spp", type=int, default=1, show_default=True, help="Samples per pixel (k²).")
     @click.option("--background", default="env", show_default=True, help="env or a colour.")
-    @click.option("--exposure", type=float, default=0.0, show_default=True, help="Stops (LDR).")
+    @click.option(
+        "--exposure",
+        default="auto",
+        show_default=True,
+        help="Stops for LDR output; auto keys the image's log-average luminance to 0.18.",
+    )
     @click.option(
         "--tonemap", type=click.Choice(sorted(TONEMAPS)), default="aces", show_default=True
     )
@@ -189,7 +206,11 @@ def _command() -> click.Command:
                 f"of the mean (reference in {took_ref:.1f} s, split sum in {took:.2f} s)"
             )
             image = ref
-        write_image(out, image, exposure=float(opts["exposure"]), tonemap=tonemap, dtype=dtype)
-        _ERR.print(f"wrote {out} ({w}x{h}, {opts['spp']} spp, rendered in {took * 1e3:.0f} ms)")
+        ev = _exposure(opts["exposure"], image)
+        write_image(out, image, exposure=ev, tonemap=tonemap, dtype=dtype)
+        _ERR.print(
+            f"wrote {out} ({w}x{h}, {opts['spp']} spp, rendered in {took * 1e3:.0f} ms"
+            f"{'' if str(opts['exposure']) != 'auto' else f', exposure {ev:+.1f} EV'})"
+        )
 
     return render
