@@ -7,7 +7,7 @@ import pytest
 
 from lightprobe.envmap import EnvMap
 from lightprobe.errors import LightprobeError
-from lightprobe.kernels import render as kr
+from lightprobe.kernels import shade as kr
 from lightprobe.render.camera import Camera, orbit, turntable
 from lightprobe.render.materials import Material, parse_material
 from lightprobe.render.mesh import builtin, plane

@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import LightprobeError
-from ..kernels import render as kr
+from ..kernels import shade as kr
 
 KINDS = ("mirror", "glossy", "metal", "plastic", "pbr", "diffuse")
 FRESNELS = ("none", "schlick", "exact")

@@ -6,7 +6,7 @@ under non-uniform scale), tangents ``M t``; then clip space
 ``P V M p`` with the camera's view and projection matrices.  Triangles are
 clipped against the near plane ``w = near``, mapped to the screen
 (``x = (x_c/w + 1) W/2``, ``y = (1 − y_c/w) H/2``) and scan-converted at
-pixel centres with a 1/w depth buffer (:func:`lightprobe.kernels.render.rasterize`).
+pixel centres with a 1/w depth buffer (:func:`lightprobe.kernels.raster.rasterize`).
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import LightprobeError
-from ..kernels import render as kr
+from ..kernels import raster as kr
 from .camera import Camera
 from .mesh import Mesh
 

@@ -28,8 +28,8 @@ import numpy as np
 from .. import resample as rs
 from ..envmap import EnvMap
 from ..errors import LightprobeError
-from ..kernels import render as kr
 from ..kernels import resample as kres
+from ..kernels import shade as kr
 from ..lighting import sh
 from ..lighting.brdf_lut import dfg_lut
 from ..lighting.irradiance import irradiance
