@@ -342,7 +342,7 @@ def accuracy(maps: list[Path], k: int, method: str, seed: int = 1):
     if selfcheck:
         out += [
             "",
-            "Reference check, same texels: exact(source_size=128) and fis against "
+            f"Reference check, same texels: exact(source_size=128) and {method} against "
             "exact(source_size=256)",
             table(
                 [
@@ -353,8 +353,8 @@ def accuracy(maps: list[Path], k: int, method: str, seed: int = 1):
                     "texels",
                     "ref128 RMS",
                     "ref128 worst",
-                    "fis RMS",
-                    "fis worst",
+                    f"{method} RMS",
+                    f"{method} worst",
                 ],
                 selfcheck,
             ),
