@@ -337,13 +337,12 @@ def lobe_sum(normals, cd, cv, cs, fd, fv, fsig, g_n, cos0, rim, horizon, tab, la
     (0 below the horizon) over a normal spread of ``n·l`` with that deviation,
     by 5-point Gauss-Hermite quadrature.  ``K`` and ``∇²K`` are
     tabulated on ``sin(θ/2)`` over ``n·l ≥ 0`` (``tab[i]`` at
-    ``i / (len − 1) · √½``; 0 from the last entry, the horizon, on).  Two
+    ``i / (len − 1) · √½``; the last two entries, at the horizon, 0).  Two
     passes per normal so that the long one, over every coarse texel,
     vectorises: far texels, then the children of the near ones.
     """
     scale = np.float32((tab.size - 1) / np.sqrt(0.5))
-    top = np.float32(tab.size - 1)
-    q_max = np.int32(tab.size - 2)
+    top = np.float32(tab.size - 1.001)  # int(top) is the last interval
     half, zero = np.float32(0.5), np.float32(0.0)
     lo, cut = np.float32(rim), np.float32(cos0)
     cx, cy, cz = cd[0], cd[1], cd[2]
@@ -355,29 +354,28 @@ def lobe_sum(normals, cd, cv, cs, fd, fv, fsig, g_n, cos0, rim, horizon, tab, la
     chunk = 64
     for b in nb.prange((n_n + chunk - 1) // chunk):
         near = np.empty(m_n, np.int64)
-        dots = np.empty(m_n, np.float32)
         for i in range(b * chunk, min(n_n, (b + 1) * chunk)):
             nx, ny, nz = normals[i, 0], normals[i, 1], normals[i, 2]
             a0 = a1 = a2 = a3 = zero
             k_n = 0
             for j in range(m_n):
                 c = nx * cx[j] + ny * cy[j] + nz * cz[j]
-                dots[j] = c
                 g = min(np.sqrt(max(half - half * c, zero)) * scale, top)
-                q = min(np.int32(g), q_max)
+                q = np.int32(g)
                 f = g - np.float32(q)
                 w = (
                     tab[q]
                     + f * (tab[q + 1] - tab[q])
                     + cs[j] * (lap[q] + f * (lap[q + 1] - lap[q]))
                 )
-                w = max(w, zero) if c <= cut and (c >= lo or c <= -lo) else zero
+                far = (c <= cut) & ((c >= lo) | (c <= -lo))
+                w = max(w, zero) * np.float32(far)
                 a0 += w * c0[j]
                 a1 += w * c1[j]
                 a2 += w * c2[j]
                 a3 += w * c3[j]
-            for j in range(m_n):
-                c = dots[j]
+            for j in range(m_n):  # recomputed: storing them stops the pass above vectorising
+                c = nx * cx[j] + ny * cy[j] + nz * cz[j]
                 if (c > cut or c < lo) and c > -lo:
                     near[k_n] = j
                     k_n += 1
@@ -386,14 +384,15 @@ def lobe_sum(normals, cd, cv, cs, fd, fv, fsig, g_n, cos0, rim, horizon, tab, la
                 for k in range(s, s + g_n):
                     c = nx * fx[k] + ny * fy[k] + nz * fz[k]
                     g = min(np.sqrt(max(half - half * c, zero)) * scale, top)
-                    q = min(np.int32(g), q_max)
+                    q = np.int32(g)
                     w = tab[q] + (g - np.float32(q)) * (tab[q + 1] - tab[q])
                     a0 += w * f0[k]
                     a1 += w * f1[k]
                     a2 += w * f2[k]
                     a3 += w * f3[k]
-                if not horizon:
-                    continue
+                j = near[r]
+                if not horizon or nx * cx[j] + ny * cy[j] + nz * cz[j] >= lo:
+                    continue  # the horizon crosses none of its children
                 for k in range(s, s + g_n):  # the few the horizon crosses: mean - centre
                     c = nx * fx[k] + ny * fy[k] + nz * fz[k]
                     if abs(c) >= 3.0 * fsig[k]:
@@ -402,7 +401,7 @@ def lobe_sum(normals, cd, cv, cs, fd, fv, fsig, g_n, cos0, rim, horizon, tab, la
                     for h in range(6):
                         ch = c + fsig[k] * _GH_X[h] if h < 5 else c
                         g = min(np.sqrt(max(half - half * ch, zero)) * scale, top)
-                        q = min(np.int32(g), q_max)
+                        q = np.int32(g)
                         kh = tab[q] + (g - np.float32(q)) * (tab[q + 1] - tab[q])
                         w += _GH_W[h] * kh if h < 5 else -kh
                     a0 += w * f0[k]

@@ -370,7 +370,7 @@ def _direct(bins: dict, table: np.ndarray, n: int) -> np.ndarray:
         np.interp(2 * np.arcsin(t), _THETA, k).astype(np.float32)
         for k in (table, _laplacian(table))
     )
-    tab[-1] = lap[-1] = 0.0
+    tab[-2:] = lap[-2:] = 0.0  # K(π/2 − 0.0005) is nothing; n·l < 0 reads them
     cube = get_projection("cube")
     normals = cube.directions(cube.shape(n))[0].reshape(-1, 3).astype(np.float32)
     f32 = np.float32
