@@ -324,8 +324,11 @@ def _direct(bins: dict, table: np.ndarray, n: int) -> np.ndarray:
     where the lobe has weight there.  Its energy spreads around its centroid
     (``⟨|d − d_j|²⟩ = 4 s_j``), and a lobe's tail is convex, so ``K`` at the
     centroid alone would come out low: to second order the mean of ``K`` over
-    it is ``K + s_j ∇²K``.  Normalising by the same sum over ``Ω`` keeps a
-    constant map constant:
+    it is ``K + s_j ∇²K``.  A fine texel the horizon crosses (where the lobe
+    has weight there) weighs the mean of ``K`` over a normal spread of
+    ``n·d`` with its deviation, by 5-point Gauss-Hermite quadrature.  A small
+    level (``36 n² fine² ≤ _BRUTE``) uses the fine texels everywhere.
+    Normalising by the same sum over ``Ω`` keeps a constant map constant:
 
         L̃(n) = Σ_j w_j (LΩ)_j / Σ_j w_j Ω_j,
         w_j = K(n·d_j) (fine),  K(n·d_j) + s_j ∇²K(n·d_j) (coarse).
