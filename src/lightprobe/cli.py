@@ -442,7 +442,14 @@ def irradiance_cmd(inp, out, method, bands, window, dst, size, units, reading, w
     help="Roughness per level.",
 )
 @click.option("--roughness", help="Explicit roughness per level, comma-separated.")
-@click.option("--method", type=click.Choice(["fis", "exact"]), default="fis", show_default=True)
+@click.option(
+    "--method",
+    type=click.Choice(["direct", "fis", "exact"]),
+    default="direct",
+    show_default=True,
+    help="direct: deterministic lobe sum (default); fis: filtered importance sampling; "
+    "exact: brute force.",
+)
 @click.option("--samples", type=int, default=256, show_default=True, help="FIS samples per texel.")
 @click.option("--gloss-scale", type=float, default=10, show_default=True, help="cmft lobes.")
 @click.option("--gloss-bias", type=float, default=1, show_default=True, help="cmft lobes.")
