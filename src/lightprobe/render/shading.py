@@ -184,7 +184,7 @@ class Lighting:
             out, dest = np.zeros((len(normal), 3), np.float32), np.arange(len(normal))
         if len(normal) == 0:
             return out
-        used = {materials[i] for i in np.unique(mat_id)}
+        used = {materials[i] for i in np.flatnonzero(np.bincount(mat_id, minlength=len(materials)))}
         sharp = self.sharp
         glossy = self.glossy if any(m.split_sum for m in used) else sharp
         needs_e = any(m.kind == "diffuse" or (m.split_sum and m.metallic < 1) for m in used)
