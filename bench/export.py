@@ -84,7 +84,7 @@ def main() -> None:
         mb = sum(c[..., :3].nbytes for c in chain) / 2**20
         print(f"| in process (chain of {len(chain)} levels, 256² faces) | ms | vs prefilter |")
         print("|---|---|---|")
-        print(f"| prefilter (fis) | {1e3 * t_filter:.0f} | 1 |")
+        print(f"| prefilter (default method) | {1e3 * t_filter:.0f} | 1 |")
         cases = [
             ("KTX2 rgba16f", lambda: ktx2.write_ktx2(tmp / "a.ktx2", chain, "rgba16f")),
             ("KTX2 rgba16f + zstd 5",
