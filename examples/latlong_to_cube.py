@@ -1,6 +1,6 @@
 """Convert a lat-long HDR to a cube map in three lines, then check the energy.
 
-    python examples/latlong_to_cube.py IN.hdr OUT.exr
+python examples/latlong_to_cube.py IN.hdr OUT.exr
 """
 
 import sys
