@@ -302,11 +302,18 @@ _PROBES = 16384
 _MARGIN = 5e-5
 
 
+@lru_cache(maxsize=1)
+def _poly_constants() -> np.ndarray:
+    """``K_k`` with ``Y_k(n) = K_k · poly_k(n)`` for the first nine functions."""
+    d = np.array([0.3, 0.5, 0.7]) / np.linalg.norm([0.3, 0.5, 0.7])
+    x, y, z = d
+    poly = np.array([1, y, z, x, x * y, y * z, 3 * z * z - 1, x * z, x * x - y * y])
+    return sh_basis(d, 3) / poly
+
+
 def quadratic_form(e: np.ndarray):
     """``E(n) = nᵀ Q n + b·n + c`` of nine coefficients, per channel: ``(Q, b, c)``."""
-    k = sh_basis(np.array([0.3, 0.5, 0.7]) / np.linalg.norm([0.3, 0.5, 0.7]), 3)
-    x, y, z = np.array([0.3, 0.5, 0.7]) / np.linalg.norm([0.3, 0.5, 0.7])
-    k = k / np.array([1, y, z, x, x * y, y * z, 3 * z * z - 1, x * z, x * x - y * y])
+    k = _poly_constants()
     e = np.asarray(e, np.float64)
     t = e * k[:, None]
     c = t[0] - t[6]
@@ -342,7 +349,7 @@ def sphere_min(e: np.ndarray) -> np.ndarray:
         scale = np.linalg.norm(beta) / 2 + 1.0
         lo, hi = lam[0] - scale - 1.0, lam[0] - 1e-15 * max(1.0, abs(lam[0]))
         if norm2(hi) > 1.0:
-            for _ in range(200):
+            for _ in range(80):  # the bracket shrinks 2^-80: past float64 resolution
                 mid = 0.5 * (lo + hi)
                 lo, hi = (mid, hi) if norm2(mid) < 1.0 else (lo, mid)
             n = -vec @ (beta / (2 * (lam - lo)))

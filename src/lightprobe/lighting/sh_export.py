@@ -25,16 +25,9 @@ FORMATS = ("json", "txt", "glsl", "hlsl", "wgsl")
 _POLY = ("1", "y", "z", "x", "x*y", "y*z", "(3.0*z*z - 1.0)", "x*z", "(x*x - y*y)")
 
 
-def _poly_values(d: np.ndarray) -> np.ndarray:
-    x, y, z = d
-    return np.array([1, y, z, x, x * y, y * z, 3 * z * z - 1, x * z, x * x - y * y])
-
-
 def basis_constants() -> np.ndarray:
     """``K_k`` with ``Y_k(n) = K_k · poly_k(n)`` for the first nine functions."""
-    d = np.array([0.3, 0.5, 0.7])
-    d = d / np.linalg.norm(d)
-    return sh.sh_basis(d, 3) / _poly_values(d)
+    return sh._poly_constants()
 
 
 _OUR_FRAME = "lightprobe frame (+Y up, -Z forward)"
