@@ -68,19 +68,23 @@ def dfg_table(nov, roughness, u1, u2, correlated, out):
     ``out[j, i] = (Σ (1 - Fc) G_vis, Σ Fc G_vis) / N`` with ``Fc = (1 - v·h)^5``.
     """
     n_s = u1.size
+    cos_phi = np.cos(2.0 * np.pi * u1)  # the per-sample tables, built outside the loops
     for j in nb.prange(roughness.size):
         a = roughness[j] * roughness[j]
         a2 = a * a
+        hx_k = np.empty(n_s)
+        hz_k = np.empty(n_s)
+        for k in range(n_s):
+            cos_t = np.sqrt((1.0 - u2[k]) / (1.0 + (a2 - 1.0) * u2[k]))
+            hx_k[k] = np.sqrt(1.0 - cos_t * cos_t) * cos_phi[k]  # V is in the xz plane:
+            hz_k[k] = cos_t  # h.y drops out
         for i in range(nov.size):
             nv = nov[i]
             vx, vz = np.sqrt(1.0 - nv * nv), nv
             sa = 0.0
             sb = 0.0
             for k in range(n_s):
-                phi = 2.0 * np.pi * u1[k]
-                cos_t = np.sqrt((1.0 - u2[k]) / (1.0 + (a2 - 1.0) * u2[k]))
-                sin_t = np.sqrt(1.0 - cos_t * cos_t)
-                hx, hz = sin_t * np.cos(phi), cos_t  # V lies in the xz plane: h.y drops out
+                hx, hz = hx_k[k], hz_k[k]
                 voh = vx * hx + vz * hz
                 lz = 2.0 * voh * hz - vz
                 if lz <= 0.0 or voh <= 0.0:
