@@ -36,8 +36,8 @@ from .io.maps import save, save_cube_mips
 from .lighting import sh
 from .lighting.brdf_lut import dfg_lut
 from .lighting.prefilter import prefilter
-from .lighting.sh_export import basis_constants
 from .lighting.sh_export import export as sh_text
+from .lighting.sh_export import premultiplied
 from .projections import get_projection
 
 
@@ -154,7 +154,8 @@ def reorient_cube(faces: np.ndarray, matrix: np.ndarray) -> np.ndarray:
     array([1., 0.], dtype=float32)
     """
     m = np.asarray(matrix, np.float64)
-    if not (np.allclose(np.abs(m), np.round(np.abs(m))) and np.allclose(np.abs(m).sum(0), 1)):
+    a = np.abs(m)
+    if not (np.allclose(a, np.round(a)) and np.allclose(a.sum(0), 1) and np.allclose(a.sum(1), 1)):
         raise LightprobeError(f"reorienting a cube exactly needs a signed permutation, got {m}")
     if np.allclose(m, np.eye(3)):
         return np.asarray(faces, np.float32)
@@ -263,7 +264,8 @@ def bake(
     files: list[dict] = []
 
     def record(path: Path, role: str, **extra) -> None:
-        files.append({"file": path.name, "role": role, **extra, "sha256": _sha256_file(path)})
+        name_ = path.relative_to(out).as_posix()
+        files.append({"file": name_, "role": role, **extra, "sha256": _sha256_file(path)})
 
     ext = {"ktx2": ".ktx2", "ktx1": ".ktx", "dds": ".dds"}.get(p.container)
     if ext:
@@ -317,7 +319,7 @@ def bake(
     if "ext_lights_image_based" in p.extras:
         block, pngs = _ext_lights(out, name, chain, info, coeffs, window)
         for png in pngs:
-            files.append({"file": png, "role": "gltf_face", "sha256": _sha256_file(out / png)})
+            record(out / png, "gltf_face")
         record(block, "gltf_extension")
     manifest = {
         "lightprobe": __version__,
@@ -344,8 +346,7 @@ def bake(
 def _filament_sh(coeffs: np.ndarray, window: np.ndarray) -> str:
     """Filament's ``sh`` entry: nine ``r g b`` lines, pre-scaled so that
     ``Σ sh_k poly_k(n)`` is ``E/π`` (cmgen's default, IndirectLight::irradiance)."""
-    pre = sh.irradiance_coefficients(coeffs, window)[:9, :3] / np.pi
-    pre = pre * basis_constants()[:, None]
+    pre = premultiplied(coeffs, window, "E/pi")[:, :3]
     return "".join(" ".join(f"{v:.9g}" for v in row) + "\n" for row in pre)
 
 

@@ -88,11 +88,23 @@ def export(
         rows = [f"# bands {bands}; radiance coefficients, index l*l + l + m"]
         rows += [" ".join(f"{v:.9g}" for v in c) for c in coeffs]
         return "\n".join(rows) + "\n"
+    return _shader(fmt, premultiplied(coeffs, window, units), units, frame)
+
+
+def premultiplied(
+    coeffs: np.ndarray, window: np.ndarray | None = None, units: str = "E/pi"
+) -> np.ndarray:
+    """``(9, C)`` constants ``C_k`` with ``E(n) = Σ C_k poly_k(n)`` (or ``E/π``):
+    the irradiance coefficients times the basis constants, what the shader
+    snippets and Filament's ``sh`` entry hold."""
+    coeffs = np.asarray(coeffs, np.float64)
+    bands = int(round(np.sqrt(coeffs.shape[0])))
     if bands > 3:
         raise LightprobeError(f"shader formats take at most 3 bands (9 coefficients), got {bands}")
+    irr = sh.irradiance_coefficients(coeffs, window) / (np.pi if units == "E/pi" else 1.0)
     pre = np.zeros((9, coeffs.shape[1]))
     pre[: bands * bands] = irr * basis_constants()[: bands * bands, None]
-    return _shader(fmt, pre, units, frame)
+    return pre
 
 
 def _vec(values, ctor):
