@@ -209,7 +209,9 @@ def grid(proj: Projection, shape) -> tuple:
     return (proj.kind, np.ascontiguousarray(proj.basis_matrix(), np.float64), rx, ry, f, h, w)
 
 
-def _level_tables(src_shape):
+def level_tables(src_shape):
+    """Width, height and offset of every level of a padded pyramid of ``src_shape``
+    ``(lw, lh, offsets)``: how the kernels' ``tap`` addresses it."""
     shapes = level_shapes(src_shape, max_levels(src_shape))
     sizes = [f * (a + 2) * (b + 2) for f, a, b in shapes]
     offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
@@ -239,7 +241,7 @@ def _build_plan(src, src_shape, dst, dst_shape, mkey, kmax) -> Plan:
     m = np.frombuffer(mkey, np.float64).reshape(3, 3).copy()
     n_tex = int(np.prod(dst_shape))
     nlev = max_levels(src_shape)
-    lw, lh, offsets = _level_tables(src_shape)
+    lw, lh, offsets = level_tables(src_shape)
     sg, dg = grid(src, src_shape), grid(dst, dst_shape)
     dst_area = np.ascontiguousarray(dst.solid_angles(dst_shape).ravel())
     lev, nx, ny, cnt = (np.zeros(n_tex, np.int32) for _ in range(4))
@@ -373,7 +375,7 @@ def sample(data: np.ndarray, src: Projection, d: np.ndarray) -> np.ndarray:
     n = len(flat)
     base, stride = np.empty(n, np.int64), np.empty(n, np.int32)
     fx, fy = np.empty(n, np.float32), np.empty(n, np.float32)
-    lw, lh, offsets = _level_tables(data.shape[:3])
+    lw, lh, offsets = level_tables(data.shape[:3])
     kp.point_taps(
         grid(src, data.shape[:3]), lw, lh, offsets, np.ascontiguousarray(flat), base, stride, fx, fy
     )

@@ -240,7 +240,7 @@ def _fis(src: EnvMap, table: np.ndarray, n: int, samples: int) -> EnvMap:
     limit = _SPIKE * np.einsum("fhw,fhwc->c", area, np.abs(src.faces)) / (4 * np.pi)
     limit = limit.astype(np.float32)
     values = rs.build_pyramid(src.faces, cube, nlev, limit)
-    lw, lh, offsets = rs._level_tables(src.shape)
+    lw, lh, offsets = rs.level_tables(src.shape)
     out = np.empty((6 * n * n, src.channels), np.float32)
     dst = rs.grid(cube, (6, n, n))
     kl.fis_filter(

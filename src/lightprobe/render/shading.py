@@ -44,7 +44,7 @@ def texture(faces: np.ndarray, proj, frame: np.ndarray) -> tuple:
     shape = faces.shape[:3]
     values = rs.build_pyramid(np.ascontiguousarray(faces, np.float32), proj, 1)
     lay = rs.source_layout(proj, shape, 1)
-    lw, lh, offsets = rs._level_tables(shape)
+    lw, lh, offsets = rs.level_tables(shape)
     frame_t = np.ascontiguousarray(np.asarray(frame, np.float64).T)
     return (values, lay.weight, lay.all_valid, rs.grid(proj, shape), lw, lh, offsets, 1, frame_t)
 
@@ -64,7 +64,7 @@ def chain_texture(levels: list[EnvMap]) -> tuple:
         _, h, w = lay.shapes[lv]
         kres.scatter_level0(m.faces, inf, values, int(lay.offsets[lv]), h, w)
         kres.fill(values, *lay.fills[lv])
-    lw, lh, offsets = rs._level_tables(shape)
+    lw, lh, offsets = rs.level_tables(shape)
     grid = rs.grid(cube, shape)
     return (values, lay.weight, lay.all_valid, grid, lw, lh, offsets, len(levels), np.eye(3))
 
