@@ -181,6 +181,17 @@ def test_unknown_preset_is_refused(env, tmp_path):
         bake(env, tmp_path, "cryengine")
 
 
+BAD_SIZES = [({"size": 0}, "size must be"), ({"size": 16, "levels": 99}, "levels must be")]
+
+
+@pytest.mark.parametrize("kwargs,message", BAD_SIZES)
+def test_bad_sizes_are_refused_before_anything_is_written(env, tmp_path, kwargs, message):
+    for preset in ("gltf", "filament"):
+        with pytest.raises(LightprobeError, match=message):
+            bake(env, tmp_path / preset, preset, **kwargs)
+        assert not (tmp_path / preset).exists()
+
+
 def test_cli_bake_happy_path_and_bad_input(tmp_path):
     src = tmp_path / "in.exr"
     lp.save(lp.EnvMap.from_function(colour, "latlong", 64), src)

@@ -252,10 +252,10 @@ def bake(
     conv = get_convention(p.convention)
     m = conv.cube_matrix
     out = Path(outdir)
-    out.mkdir(parents=True, exist_ok=True)
     if levels is None and p.to_one:
-        levels = int(np.log2(size)) + 1
+        levels = int(np.log2(size)) + 1 if size >= 1 else None
     maps, info = prefilter(env, size=size, levels=levels, schedule=p.schedule, samples=samples)
+    out.mkdir(parents=True, exist_ok=True)  # only once the arguments have proved good
     chain = [reorient_cube(mp.faces, m) for mp in maps]
     sky_n = skybox_size or min(1 << int(np.log2(env.matched_size(get_projection("cube")))), 1024)
     skybox = reorient_cube(env.to("cube", sky_n).faces, m)
