@@ -469,6 +469,18 @@ def test_info_counts_bad_texels_without_failing(cli, work):
     assert (report["nan_texels"], report["inf_texels"], report["negative_texels"]) == (1, 1, 2)
 
 
+def test_sky_means_one_sky_everywhere(cli, work):
+    """``lightprobe sky`` with no options, ``sky`` as render's and bake's ENV and
+    ``lp.sky`` share their sun and turbidity."""
+    from lightprobe import cli_render
+
+    rc, _, err = cli("sky", "sky.exr", "--size", 1024)
+    assert rc == 0, err
+    written = read_raw("sky.exr")
+    np.testing.assert_array_equal(written, lp.sky(1024).pixels)
+    np.testing.assert_array_equal(cli_render._environment("sky", None).pixels, written)
+
+
 @pytest.mark.parametrize("to, shape", [("latlong", (32, 64, 3)), ("cube", (48, 64, 3))])
 def test_sky(cli, work, to, shape):
     size = 64 if to == "latlong" else 16

@@ -319,7 +319,7 @@ def test_sun_disc_extent_and_radiance(elevation, azimuth, t):
 
 
 def test_sun_disc_at_30_degrees_exceeds_half_float_and_is_not_clipped():
-    rgb = sky_radiance(sun_direction(30, 0), sun_elevation=30, turbidity=3.0)
+    rgb = sky_radiance(sun_direction(30, 0), sun_elevation=30, sun_azimuth=0, turbidity=3.0)
     assert float(rgb @ LUMA) == pytest.approx(1.035e6, rel=0.01)
     assert rgb.max() > np.finfo(np.float16).max
 

@@ -29,6 +29,7 @@ from .frames import CONVENTIONS, parse_rotation
 from .io.layouts import LAYOUTS
 from .io.maps import load, save
 from .projections import PROJECTIONS, get_projection
+from .sky import SUN_AZIMUTH, SUN_ELEVATION, TURBIDITY
 from .tonemap import TONEMAPS
 
 _ERR = Console(stderr=True, highlight=False, markup=False, soft_wrap=True)
@@ -277,21 +278,21 @@ def _sky_options(f):
     f = click.option(
         "--sun-elevation",
         type=float,
-        default=30.0,
+        default=SUN_ELEVATION,
         show_default=True,
         help="Degrees above the horizon.",
     )(f)
     f = click.option(
         "--sun-azimuth",
         type=float,
-        default=0.0,
+        default=SUN_AZIMUTH,
         show_default=True,
         help="Compass degrees: 0 toward -Z, 90 toward +X.",
     )(f)
     f = click.option(
         "--turbidity",
         type=float,
-        default=3.0,
+        default=TURBIDITY,
         show_default=True,
         help="Haze, 1.7 (very clear) to 10.",
     )(f)

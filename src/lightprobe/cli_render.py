@@ -52,12 +52,7 @@ def _environment(spec: str | None, reading, env_opts: dict | None = None):
     rot = opts.pop("rotate", None)
     if spec == "sky":
         with step("generating the sky"):
-            env = sky(
-                1024,
-                sun_elevation=opts.pop("sun_elevation", 35.0),
-                sun_azimuth=opts.pop("sun_azimuth", 150.0),
-                turbidity=opts.pop("turbidity", 3.0),
-            )
+            env = sky(1024, **opts)
     else:
         env = reading.load(spec)
     return env.rotate(*rot) if rot else env

@@ -13,16 +13,25 @@ import numpy as np
 from .envmap import EnvMap
 from .pattern import pattern_faces
 from .projections import get_projection
-from .sky import SUN_DIAMETER_DEG, sky_radiance, sun_direction, sun_radiance, sun_solid_angle
+from .sky import (
+    SUN_AZIMUTH,
+    SUN_DIAMETER_DEG,
+    SUN_ELEVATION,
+    TURBIDITY,
+    sky_radiance,
+    sun_direction,
+    sun_radiance,
+    sun_solid_angle,
+)
 
 
 def sky(
     size: int = 1024,
     *,
     projection: str = "latlong",
-    sun_elevation: float = 30.0,
-    sun_azimuth: float = 0.0,
-    turbidity: float = 3.0,
+    sun_elevation: float = SUN_ELEVATION,
+    sun_azimuth: float = SUN_AZIMUTH,
+    turbidity: float = TURBIDITY,
     ground_albedo: float = 0.3,
 ) -> EnvMap:
     """A clear sky (*Preetham et al. 1999*) with an area-correct sun disc.

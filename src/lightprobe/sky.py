@@ -61,6 +61,13 @@ _SUN_COS_RADIUS = math.cos(math.radians(SUN_DIAMETER_DEG / 2.0))
 #: zenith turns negative and the model breaks down.
 TURBIDITY_RANGE = (1.7, 10.0)
 
+#: The built-in sky's defaults, wherever ``sky`` stands for it (``lightprobe sky``,
+#: ``sky`` as the ENV of ``render`` and ``bake``, scene files): the sun behind
+#: the default camera, over its right shoulder, so a mirror ball shows it.
+SUN_ELEVATION = 35.0
+SUN_AZIMUTH = 150.0
+TURBIDITY = 3.0
+
 # Perez coefficients (A, B, C, D, E) as (slope, intercept) in turbidity T:
 # Preetham et al. 1999, Appendix 2.
 _PEREZ_Y = np.array(
@@ -233,9 +240,9 @@ def sun_radiance(elevation_deg: float, turbidity: float = 3.0) -> np.ndarray:
 def sky_radiance(
     d: np.ndarray,
     *,
-    sun_elevation: float = 30.0,
-    sun_azimuth: float = 0.0,
-    turbidity: float = 3.0,
+    sun_elevation: float = SUN_ELEVATION,
+    sun_azimuth: float = SUN_AZIMUTH,
+    turbidity: float = TURBIDITY,
     ground_albedo: float = 0.3,
     sun: bool = True,
 ) -> np.ndarray:

@@ -8,8 +8,8 @@ relative to the file.  Every key is optional except ``objects``::
     [environment]
     map = "sky"                          # "sky" (built-in) or a map file
     rotate = [0, 0, 0]                   # yaw, pitch, roll in degrees
-    sun_elevation = 30                   # sky only
-    sun_azimuth = 0
+    sun_elevation = 35                   # sky only (defaults: 35, 150, turbidity 3)
+    sun_azimuth = 150
 
     [camera]
     eye = [0, 0, 4]
