@@ -870,3 +870,24 @@ def test_bad_basis_is_one_clear_error(tmp_path, capsys, bad):
     err = capsys.readouterr().err
     assert rc == 1 and "basis" in err and "Traceback" not in err
     assert not out.exists()
+
+
+def test_prefilter_to_another_projection_and_layout(cli, work):
+    rc, _, err = cli("prefilter", "in.exr", "cube", "--size", 16, "--levels", 2)
+    assert rc == 0, err
+    rc, _, err = cli("prefilter", "in.exr", "ll", "--size", 16, "--levels", 2, "--to", "latlong")
+    assert rc == 0, err
+    manifest = json.loads((work / "ll" / "manifest.json").read_text())
+    assert (manifest["projection"], manifest["layout"]) == ("latlong", None)
+    for lv in manifest["levels"]:
+        got = lp.load(work / "ll" / lv["file"])
+        assert got.projection.name == "latlong" and list(got.pixels.shape) == lv["shape"]
+        # Each level is its cube level, converted.
+        want = lp.load(work / "cube" / lv["file"]).to("latlong", got.pixels.shape[1])
+        np.testing.assert_allclose(got.pixels, want.pixels, rtol=2e-3, atol=1e-4)
+    rc, _, err = cli("prefilter", "in.exr", "f", "--size", 16, "--levels", 2, "--layout", "faces")
+    assert rc == 0, err
+    manifest = json.loads((work / "f" / "manifest.json").read_text())
+    assert manifest["layout"] == "faces"
+    assert all(len(lv["files"]) == 6 for lv in manifest["levels"])
+    assert all((work / "f" / f).exists() for lv in manifest["levels"] for f in lv["files"])

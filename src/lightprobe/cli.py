@@ -454,7 +454,16 @@ def irradiance_cmd(inp, out, method, bands, window, dst, size, units, reading, w
 @click.option("--samples", type=int, default=256, show_default=True, help="FIS samples per texel.")
 @click.option("--gloss-scale", type=float, default=10, show_default=True, help="cmft lobes.")
 @click.option("--gloss-bias", type=float, default=1, show_default=True, help="cmft lobes.")
+@click.option(
+    "--to",
+    "dst",
+    type=_PROJ,
+    default="cube",
+    show_default=True,
+    help="Projection of the levels (each as many texels as its cube level).",
+)
 @_common_in
+@_common_out
 def prefilter_cmd(
     inp,
     outdir,
@@ -467,9 +476,11 @@ def prefilter_cmd(
     samples,
     gloss_scale,
     gloss_bias,
+    dst,
     reading,
+    writing,
 ):
-    """Glossy prefiltered mip chain of IN: one cube EXR per level and manifest.json."""
+    """Glossy prefiltered mip chain of IN: one EXR per level and manifest.json."""
     from .io.images import write_text
     from .lighting.prefilter import prefilter
 
@@ -494,15 +505,24 @@ def prefilter_cmd(
             gloss_scale=gloss_scale,
             gloss_bias=gloss_bias,
         )
+    proj = get_projection(dst)
+    if dst != "cube":
+        with step(f"converting the levels to {dst}"):
+            maps = [m.to(proj, m.matched_size(proj)) for m in maps]
+    layout = (writing.layout or "hcross") if dst == "cube" else None
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
     for m, i in zip(maps, info, strict=True):
         i["file"] = f"level_{i['level']:02d}.exr"
-        save(m, out / i["file"], layout="hcross", dtype="half")
+        i["shape"] = list(m.pixels.shape)
+        files = writing.save(m, out / i["file"], "half")
+        if len(files) > 1:  # --layout faces: six files a level
+            i["files"] = [Path(f).name for f in files]
     manifest = {
         "source": str(inp),
-        "projection": "cube",
-        "layout": "hcross",
+        "projection": dst,
+        "layout": layout,
+        "convention": writing.out_convention or "lightprobe",
         "lobe": lobe,
         "method": method,
         "samples": samples if method == "fis" else None,
