@@ -327,13 +327,37 @@ _GH_W = np.array(
 
 
 @nb.njit(parallel=True, cache=True, fastmath=True)
-def lobe_sum(normals, cd, cv, cs, fd, fv, fsig, g_n, cos0, rim, horizon, tab, lap, out):
+def lobe_sum(
+    normals,
+    tiles,
+    t_dir,
+    t_cut,
+    t_lo,
+    cd,
+    cv,
+    cs,
+    ce,
+    fd,
+    fv,
+    fsig,
+    g_n,
+    cos0,
+    rim,
+    rim_k,
+    horizon,
+    tab,
+    lap,
+    out,
+):
     """Two-scale lobe sum ``Σ_j K(n·d_j) v_j`` for every normal, ``v = (LΩ, LΩ, LΩ, Ω)``.
 
     ``cd (3, M), cv (4, M)`` are coarse texels (components first),
     ``fd (3, M g), fv (4, M g)`` their fine children, ``g_n`` to a coarse
-    texel: a coarse texel within ``n·d > cos0``, or one the horizon may cross
-    (``|n·d| < rim``), is summed over its children, a farther one as itself.
+    texel: a coarse texel within ``n·d > cos0`` is summed over its children,
+    a farther one as itself, unless the horizon may cross it (``|n·d| <
+    rim``) and its energy ``ce`` (``Σ_c |LΩ|``) times ``rim_k`` exceeds the
+    coarse estimate ``Σ_j w_j ce_j`` of the whole sum: then its children
+    replace it.
     A coarse texel whose energy spreads with variance ``4 s`` (``cs``: a quarter
     of ``⟨|d − d_j|²⟩``) weighs ``K + s ∇²K``, the second-order mean of ``K``
     over it; a fine one weighs ``K`` at its centroid, unless (``horizon``) it
@@ -343,24 +367,33 @@ def lobe_sum(normals, cd, cv, cs, fd, fv, fsig, g_n, cos0, rim, horizon, tab, la
     tabulated on ``sin(θ/2)`` over ``n·l ≥ 0`` (``tab[i]`` at
     ``i / (len − 1) · √½``; the last two entries, at the horizon, 0).  Two
     passes per normal so that the long one, over every coarse texel,
-    vectorises: far texels, then the children of the near ones.
+    vectorises: far texels, then the children of the near ones.  The
+    normals come in tiles ``normals[tiles[b]:tiles[b + 1]]`` around ``t_dir[b]``
+    so that the near ones are looked for once per tile, among the coarse
+    texels with ``t·d > t_cut[b]`` or ``|t·d| < t_lo[b]``.
     """
     scale = np.float32((tab.size - 1) / np.sqrt(0.5))
     top = np.float32(tab.size - 1.001)  # int(top) is the last interval
     half, zero = np.float32(0.5), np.float32(0.0)
-    lo, cut = np.float32(rim), np.float32(cos0)
+    lo, cut, gate = np.float32(rim), np.float32(cos0), np.float32(rim_k)
     cx, cy, cz = cd[0], cd[1], cd[2]
     c0, c1, c2, c3 = cv[0], cv[1], cv[2], cv[3]
     fx, fy, fz = fd[0], fd[1], fd[2]
     f0, f1, f2, f3 = fv[0], fv[1], fv[2], fv[3]
     m_n = cx.size
-    n_n = normals.shape[0]
-    chunk = 64
-    for b in nb.prange((n_n + chunk - 1) // chunk):
+    for b in nb.prange(tiles.size - 1):
         near = np.empty(m_n, np.int64)
-        for i in range(b * chunk, min(n_n, (b + 1) * chunk)):
+        cand = np.empty(m_n, np.int64)
+        tx, ty, tz = t_dir[b, 0], t_dir[b, 1], t_dir[b, 2]
+        t_n = 0
+        for j in range(m_n):
+            c = tx * cx[j] + ty * cy[j] + tz * cz[j]
+            if c > t_cut[b] or abs(c) < t_lo[b]:
+                cand[t_n] = j
+                t_n += 1
+        for i in range(tiles[b], tiles[b + 1]):
             nx, ny, nz = normals[i, 0], normals[i, 1], normals[i, 2]
-            a0 = a1 = a2 = a3 = zero
+            a0 = a1 = a2 = a3 = ae = zero
             k_n = 0
             for j in range(m_n):
                 c = nx * cx[j] + ny * cy[j] + nz * cz[j]
@@ -372,20 +405,26 @@ def lobe_sum(normals, cd, cv, cs, fd, fv, fsig, g_n, cos0, rim, horizon, tab, la
                     + f * (tab[q + 1] - tab[q])
                     + cs[j] * (lap[q] + f * (lap[q + 1] - lap[q]))
                 )
-                far = (c <= cut) & ((c >= lo) | (c <= -lo))
-                w = max(w, zero) * np.float32(far)
+                w = max(w, zero)
+                ae += w * ce[j]
+                w *= np.float32(c <= cut)
                 a0 += w * c0[j]
                 a1 += w * c1[j]
                 a2 += w * c2[j]
                 a3 += w * c3[j]
-            for j in range(m_n):  # recomputed: storing them stops the pass above vectorising
+            limit = ae / gate
+            for r in range(t_n):  # recomputed: storing them stops the pass above vectorising
+                j = cand[r]
                 c = nx * cx[j] + ny * cy[j] + nz * cz[j]
-                if (c > cut or c < lo) and c > -lo:
+                if c > cut or (c < lo and c > -lo and ce[j] > limit):
                     near[k_n] = j
                     k_n += 1
-            for r in range(k_n):
-                s = near[r] * g_n
-                for k in range(s, s + g_n):
+            r = 0
+            while r < k_n:  # runs of consecutive near texels: their children are contiguous
+                e = r + 1
+                while e < k_n and near[e] == near[e - 1] + 1:
+                    e += 1
+                for k in range(near[r] * g_n, (near[e - 1] + 1) * g_n):
                     c = nx * fx[k] + ny * fy[k] + nz * fz[k]
                     g = min(np.sqrt(max(half - half * c, zero)) * scale, top)
                     q = np.int32(g)
@@ -394,10 +433,27 @@ def lobe_sum(normals, cd, cv, cs, fd, fv, fsig, g_n, cos0, rim, horizon, tab, la
                     a1 += w * f1[k]
                     a2 += w * f2[k]
                     a3 += w * f3[k]
+                r = e
+            for r in range(k_n):
                 j = near[r]
-                if not horizon or nx * cx[j] + ny * cy[j] + nz * cz[j] >= lo:
+                c = nx * cx[j] + ny * cy[j] + nz * cz[j]
+                if c <= cut:  # counted as itself in the far pass: take it back
+                    g = min(np.sqrt(max(half - half * c, zero)) * scale, top)
+                    q = np.int32(g)
+                    f = g - np.float32(q)
+                    w = (
+                        tab[q]
+                        + f * (tab[q + 1] - tab[q])
+                        + cs[j] * (lap[q] + f * (lap[q + 1] - lap[q]))
+                    )
+                    w = max(w, zero)
+                    a0 -= w * c0[j]
+                    a1 -= w * c1[j]
+                    a2 -= w * c2[j]
+                    a3 -= w * c3[j]
+                if not horizon or c >= lo:
                     continue  # the horizon crosses none of its children
-                for k in range(s, s + g_n):  # the few the horizon crosses: mean - centre
+                for k in range(j * g_n, (j + 1) * g_n):  # the few it crosses: mean - centre
                     c = nx * fx[k] + ny * fy[k] + nz * fz[k]
                     if abs(c) >= 3.0 * fsig[k]:
                         continue

@@ -77,6 +77,11 @@ _FINE = 0.4
 _MIN_FINE = 32
 _NEAR = 3.0
 _N_TAB = 4096
+#: ``direct`` opens a coarse texel the horizon crosses only where its energy
+#: could move the sum by this fraction.
+_RIM_TOL = 1e-3
+#: ``direct`` looks for a normal's near texels once per tile of _TILE² normals.
+_TILE = 8
 #: ``direct`` sums every fine texel for every output texel up to this many terms.
 _BRUTE = 5e7
 
@@ -368,17 +373,23 @@ def _direct(bins: dict, table: np.ndarray, n: int) -> np.ndarray:
     cos0 = np.cos(theta0) if theta0 < np.pi else -2.0
     heavy = np.interp(np.pi / 2 - band, _THETA, cdf) < (1 - 1e-4) * cdf[-1]
     rim = np.sin(0.75 * width) if heavy else 0.0  # a coarse texel's reach from its centroid
+    # K within a reach of the horizon, over _RIM_TOL: a straddler whose energy
+    # times that bound is under _RIM_TOL of the far sum stays coarse.
+    rim_k = float(np.interp(np.arccos(min(2 * rim, 1.0)), _THETA, table)) / _RIM_TOL
     t = np.linspace(0.0, np.sqrt(0.5), _N_TAB)
     tab, lap = (
         np.interp(2 * np.arcsin(t), _THETA, k).astype(np.float32)
         for k in (table, _laplacian(table))
     )
     tab[-2:] = lap[-2:] = 0.0  # K(π/2 − 0.0005) is nothing; n·l < 0 reads them
-    cube = get_projection("cube")
-    normals = cube.directions(cube.shape(n))[0].reshape(-1, 3).astype(np.float32)
+    normals, order, tiles, t_dir, t_rad = _tiles(n)
+    margin = t_rad + 1e-3  # float32 dots
+    t_cut = np.where(theta0 + margin < np.pi, np.cos(np.minimum(theta0 + margin, np.pi)), -2.0)
+    t_lo = np.where(rim > 0, np.sin(np.minimum(np.arcsin(rim) + margin, np.pi / 2)), 0.0)
     f32 = np.float32
     fd_t = np.ascontiguousarray(fd.reshape(-1, 3).T, f32)
     cd_t = np.ascontiguousarray(cd.T, f32)
+    energy = np.sum(np.abs(cv[:, :c_n]), axis=-1).astype(f32)
     out = np.empty((len(normals), c_n), np.float32)
     sums = np.empty((len(normals), 4), np.float32)
     for c0 in range(0, c_n, 3):
@@ -386,23 +397,58 @@ def _direct(bins: dict, table: np.ndarray, n: int) -> np.ndarray:
         pick = ch + [c_n] * (4 - len(ch))  # pad with Ω, the last lane is Ω
         kl.lobe_sum(
             normals,
+            tiles,
+            t_dir,
+            t_cut.astype(f32),
+            t_lo.astype(f32),
             cd_t,
             np.ascontiguousarray(cv[:, pick].T, f32),
             cs.astype(f32),
+            energy,
             fd_t,
             np.ascontiguousarray(fv[:, :, pick].reshape(-1, 4).T, f32),
             np.sqrt(2 * fs).reshape(-1).astype(f32),  # deviation of n·d across a texel
             g * g,
             float(cos0),
             float(rim),
+            rim_k,
             bool(heavy),
             tab,
             lap,
             sums,
         )
         den = np.where(sums[:, 3:] > 0, sums[:, 3:], np.inf)
-        out[:, ch] = sums[:, : len(ch)] / den
+        out[order[:, None], ch] = sums[:, : len(ch)] / den
     return out
+
+
+def _tiles(n: int):
+    """The texels of a cube with ``n``² faces in ``_TILE``² tiles of a face.
+
+    Returns the texel directions in that order ``(6 n², 3)`` float32, the
+    order, each tile's start in it (and the end), the tile's unit mean
+    direction ``(T, 3)`` float32 and the largest angle from it to one of its
+    texels.
+    """
+    t = -(-n // _TILE)
+    f, i, j = np.meshgrid(np.arange(6), np.arange(n), np.arange(n), indexing="ij")
+    key = (((f * t + i // _TILE) * t) + j // _TILE).ravel()
+    order = np.argsort(key, kind="stable")
+    starts = np.flatnonzero(np.diff(key[order], prepend=-1))
+    cube = get_projection("cube")
+    d = cube.directions(cube.shape(n))[0].reshape(-1, 3)[order]
+    tiles = np.r_[starts, len(d)].astype(np.int64)
+    mean = np.add.reduceat(d, starts)
+    mean /= np.linalg.norm(mean, axis=-1, keepdims=True)
+    dots = np.sum(d * np.repeat(mean, np.diff(tiles), axis=0), axis=-1)
+    cos_r = np.minimum.reduceat(dots, starts)
+    return (
+        d.astype(np.float32),
+        order,
+        tiles,
+        mean.astype(np.float32),
+        np.arccos(np.clip(cos_r, -1, 1)),
+    )
 
 
 def exact(
