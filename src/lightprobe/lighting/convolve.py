@@ -1,0 +1,309 @@
+"""The three integrators of :mod:`lightprobe.lighting.prefilter`.
+
+Each computes ``L̃(n) = ∫ L K dω / ∫ K dω`` for a lobe ``K(θ)`` symmetric
+about ``n``, given tabulated on :data:`THETA`:
+
+- :func:`direct`, the two-scale sum over a reduced cube source
+  (:func:`source_bins`);
+- :func:`fis`, filtered importance sampling of a pyramid of the source;
+- :func:`exact`, the brute-force sum over every texel of a cube, in float64.
+
+Each one's derivation is in its docstring.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import resample as rs
+from ..envmap import EnvMap
+from ..kernels import lighting as kl
+from ..projections import get_projection
+from .brdf_lut import hammersley
+
+#: The angles ``θ`` from ``n`` on which lobes are tabulated.
+THETA = np.linspace(0.0, np.pi, 1 << 14)
+#: ``fis``: texels above this multiple of the mean |L| are integrated exactly, not sampled.
+_SPIKE = 16.0
+#: ``fis``: added to the level of detail (Křivánek & Colbert use 1; 0.5 measured
+#: better against the exact filter at 256 samples).
+_LOD_BIAS = 0.5
+#: ``direct``: fine texels about this fraction of the lobe's median angle wide,
+#: never coarser than _MIN_FINE² faces; coarse texels (blocks of fine ones)
+#: stand for them beyond _NEAR of their widths; K tabulated at _N_TAB points.
+_FINE = 0.4
+_MIN_FINE = 32
+_NEAR = 3.0
+_N_TAB = 4096
+#: ``direct`` opens a coarse texel the horizon crosses only where its energy
+#: could move the sum by this fraction.
+_RIM_TOL = 1e-3
+#: ``direct`` looks for a normal's near texels once per tile of _TILE² normals.
+_TILE = 8
+#: ``direct`` sums every fine texel for every output texel up to this many terms.
+_BRUTE = 5e7
+
+
+def source_bins(src: EnvMap) -> dict:
+    """Every power-of-two reduction of a cube source: per texel ``(Σ LΩ..., ΣΩ)`` and
+    ``(Σ w d, Σ w)`` over its texels with ``w = (Σ_c |L_c| + ε) Ω``, by face size."""
+    area = src.solid_angles().astype(np.float64)
+    rad = src.faces.astype(np.float64)
+    val = np.concatenate([rad * area[..., None], area[..., None]], axis=-1)
+    eps = 1e-6 * float(np.sum(np.abs(val[..., :-1]))) / (4 * np.pi) + 1e-300
+    w = (np.sum(np.abs(rad), axis=-1) + eps) * area
+    wd = np.concatenate([w[..., None] * src.directions(), w[..., None]], axis=-1)
+    out = {src.size: (val, wd)}
+    n = src.size
+    while n % 2 == 0 and n > 2:
+        n //= 2
+        val = val.reshape(6, n, 2, n, 2, -1).sum(axis=(2, 4))
+        wd = wd.reshape(6, n, 2, n, 2, 4).sum(axis=(2, 4))
+        out[n] = (val, wd)
+    return out
+
+
+def _laplacian(table: np.ndarray) -> np.ndarray:
+    """The zonal Laplacian ``∇²K = K'' + cot θ K'`` (``2K''`` on the axis), 0 where
+    the horizon's kink makes it meaningless."""
+    d1 = np.gradient(table, THETA)
+    d2 = np.gradient(d1, THETA)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lap = d2 + np.where(THETA > 0, d1 / np.tan(THETA), d2)
+    lap[THETA >= np.pi / 2 - 3 * THETA[1]] = 0.0
+    return lap
+
+
+def _centroids(wd: np.ndarray):
+    """Unit mean directions and a quarter of the spread ``⟨|d − d̄|²⟩ = 2 (1 − R)``
+    of ``(Σ w d, Σ w)`` rows."""
+    norm = np.linalg.norm(wd[..., :3], axis=-1)
+    spread = 2 * np.clip(1 - norm / wd[..., 3], 0, None)
+    return wd[..., :3] / norm[..., None], spread / 4
+
+
+def direct(bins: dict, table: np.ndarray, n: int) -> np.ndarray:
+    """The lobe summed over a reduced source at two scales, ``(6 n², C)`` float32.
+
+    Derivation.  ``L̃(n) = ∫ L K dω / ∫ K dω``.  Cut the sphere into the fine
+    texels ``j`` of a reduced source; with ``L`` and ``K`` nearly constant
+    over each, ``∫ L K dω ≈ Σ_j K(n·d_j) (LΩ)_j``, and placing ``d_j`` at the
+    energy-weighted centroid of the source texels it holds (:func:`source_bins`)
+    removes the first-order error of that (a sun in a texel's corner).  The
+    fine texels are ``_FINE`` x the lobe's median angle wide (at least
+    ``_MIN_FINE``² faces).  Farther than ``_NEAR`` of its widths from ``n``,
+    where ``K`` varies slowly, a coarse texel (a block of fine ones, at its
+    own centroid) stands for its children, unless the horizon crosses it
+    where the lobe has weight there and its energy ``E_j = Σ_c |LΩ|`` could
+    move the sum: ``K`` within its reach of the horizon times ``E_j`` above
+    ``_RIM_TOL`` of the all-coarse estimate ``Σ_j K E_j`` (a sun low on a dark
+    texel's horizon is opened, sky is not).  Its energy spreads around its centroid
+    (``⟨|d − d_j|²⟩ = 4 s_j``), and a lobe's tail is convex, so ``K`` at the
+    centroid alone would come out low: to second order the mean of ``K`` over
+    it is ``K + s_j ∇²K``.  A fine texel the horizon crosses (where the lobe
+    has weight there) weighs the mean of ``K`` over a normal spread of
+    ``n·d`` with its deviation, by 5-point Gauss-Hermite quadrature.  A small
+    level (``36 n² fine² ≤ _BRUTE``) uses the fine texels everywhere.
+    Normalising by the same sum over ``Ω`` keeps a constant map constant:
+
+        L̃(n) = Σ_j w_j (LΩ)_j / Σ_j w_j Ω_j,
+        w_j = K(n·d_j) (fine),  K(n·d_j) + s_j ∇²K(n·d_j) (coarse).
+    """
+    dens = table * 2 * np.pi * np.sin(THETA)
+    cdf = np.cumsum(dens)
+    median = float(np.interp(0.5 * cdf[-1], cdf, THETA))
+    sizes = sorted(bins)
+    fine = next((s for s in sizes if s >= max(2.0 / (_FINE * median), _MIN_FINE)), sizes[-1])
+    # About 6 _NEAR² coarse texels are near, each opened into (fine/coarse)²:
+    # the coarse size that costs least per output texel.
+    # Small levels afford the fine texels everywhere (one scale).
+    coarse = min(
+        (s for s in sizes if fine % s == 0),
+        key=lambda s: 6 * s * s + 6 * _NEAR**2 * (fine // s) ** 2,
+    )
+    if 36 * n * n * fine * fine <= _BRUTE:
+        coarse = fine
+    val, wd = bins[fine]
+    g = fine // coarse
+    c_n = val.shape[-1] - 1
+    fv = val.reshape(6, coarse, g, coarse, g, c_n + 1).transpose(0, 1, 3, 2, 4, 5)
+    fd = wd.reshape(6, coarse, g, coarse, g, 4).transpose(0, 1, 3, 2, 4, 5)
+    fv = fv.reshape(-1, g * g, c_n + 1)
+    fd = fd.reshape(-1, g * g, 4)
+    cd, cs = _centroids(fd.sum(axis=1))
+    cv = fv.sum(axis=1)
+    fd, fs = _centroids(fd)
+    width = 2.0 / coarse  # a coarse texel's angular width at most
+    band = 1.5 * width  # the horizon's band, where the rim rule below decides
+    # Coarse texels only where K changes by at most 1/_NEAR of itself across
+    # one (4/θ for a GGX tail: from _NEAR widths out) or is negligible, up to
+    # the horizon's band; a steep tail (a cosine power) keeps the fine ones.
+    slope = np.abs(np.gradient(table, THETA)) * width
+    bad = (slope > 4 / _NEAR * table) & (table > 1e-7 * table.max()) & (THETA < np.pi / 2 - band)
+    theta0 = max(_NEAR * width, THETA[np.nonzero(bad)[0][-1] + 1] if bad.any() else 0.0)
+    cos0 = np.cos(theta0) if theta0 < np.pi else -2.0
+    heavy = np.interp(np.pi / 2 - band, THETA, cdf) < (1 - 1e-4) * cdf[-1]
+    rim = np.sin(0.75 * width) if heavy else 0.0  # a coarse texel's reach from its centroid
+    # K within a reach of the horizon, over _RIM_TOL: a straddler whose energy
+    # times that bound is under _RIM_TOL of the far sum stays coarse.
+    rim_k = float(np.interp(np.arccos(min(2 * rim, 1.0)), THETA, table)) / _RIM_TOL
+    t = np.linspace(0.0, np.sqrt(0.5), _N_TAB)
+    tab, lap = (
+        np.interp(2 * np.arcsin(t), THETA, k).astype(np.float32) for k in (table, _laplacian(table))
+    )
+    tab[-2:] = lap[-2:] = 0.0  # K(π/2 − 0.0005) is nothing; n·l < 0 reads them
+    normals, order, tiles, t_dir, t_rad = _tiles(n)
+    margin = t_rad + 1e-3  # float32 dots
+    t_cut = np.where(theta0 + margin < np.pi, np.cos(np.minimum(theta0 + margin, np.pi)), -2.0)
+    t_lo = np.where(rim > 0, np.sin(np.minimum(np.arcsin(rim) + margin, np.pi / 2)), 0.0)
+    f32 = np.float32
+    fd_t = np.ascontiguousarray(fd.reshape(-1, 3).T, f32)
+    cd_t = np.ascontiguousarray(cd.T, f32)
+    energy = np.sum(np.abs(cv[:, :c_n]), axis=-1).astype(f32)
+    out = np.empty((len(normals), c_n), np.float32)
+    sums = np.empty((len(normals), 4), np.float32)
+    for c0 in range(0, c_n, 3):
+        ch = list(range(c0, min(c0 + 3, c_n)))
+        pick = ch + [c_n] * (4 - len(ch))  # pad with Ω, the last lane is Ω
+        kl.lobe_sum(
+            normals,
+            tiles,
+            t_dir,
+            t_cut.astype(f32),
+            t_lo.astype(f32),
+            cd_t,
+            np.ascontiguousarray(cv[:, pick].T, f32),
+            cs.astype(f32),
+            energy,
+            fd_t,
+            np.ascontiguousarray(fv[:, :, pick].reshape(-1, 4).T, f32),
+            np.sqrt(2 * fs).reshape(-1).astype(f32),  # deviation of n·d across a texel
+            g * g,
+            float(cos0),
+            float(rim),
+            rim_k,
+            bool(heavy),
+            tab,
+            lap,
+            sums,
+        )
+        den = np.where(sums[:, 3:] > 0, sums[:, 3:], np.inf)
+        out[order[:, None], ch] = sums[:, : len(ch)] / den
+    return out
+
+
+def _tiles(n: int):
+    """The texels of a cube with ``n``² faces in ``_TILE``² tiles of a face.
+
+    Returns the texel directions in that order ``(6 n², 3)`` float32, the
+    order, each tile's start in it (and the end), the tile's unit mean
+    direction ``(T, 3)`` float32 and the largest angle from it to one of its
+    texels.
+    """
+    t = -(-n // _TILE)
+    f, i, j = np.meshgrid(np.arange(6), np.arange(n), np.arange(n), indexing="ij")
+    key = (((f * t + i // _TILE) * t) + j // _TILE).ravel()
+    order = np.argsort(key, kind="stable")
+    starts = np.flatnonzero(np.diff(key[order], prepend=-1))
+    cube = get_projection("cube")
+    d = cube.directions(cube.shape(n))[0].reshape(-1, 3)[order]
+    tiles = np.r_[starts, len(d)].astype(np.int64)
+    mean = np.add.reduceat(d, starts)
+    mean /= np.linalg.norm(mean, axis=-1, keepdims=True)
+    dots = np.sum(d * np.repeat(mean, np.diff(tiles), axis=0), axis=-1)
+    cos_r = np.minimum.reduceat(dots, starts)
+    return (
+        d.astype(np.float32),
+        order,
+        tiles,
+        mean.astype(np.float32),
+        np.arccos(np.clip(cos_r, -1, 1)),
+    )
+
+
+def fis(src: EnvMap, table: np.ndarray, n: int, samples: int) -> EnvMap:
+    """Filtered importance sampling of the cube ``src``, an ``EnvMap`` of ``n``² faces.
+
+    Derivation (*Křivánek & Colbert 2008, "Real-time Shading with Filtered
+    Importance Sampling"*).  With ``N`` directions ``l_k`` drawn from
+    ``p ∝ K`` (the inverse CDF of ``K`` in ``θ``, a Hammersley set, the same
+    in every texel's frame), ``L̃(n) ≈ (1/N) Σ_k L(l_k)``.  Each sample stands
+    for a solid angle ``Ω_s = 1/(N p(l_k))``; reading ``L`` box-filtered over
+    about that much instead of at a point removes most of the noise: at
+    ``lod = ½ log2(Ω_s / Ω_p) + _LOD_BIAS`` of a solid-angle-weighted pyramid
+    of the source (``Ω_p`` a source texel's), trilinearly.  A sun is too
+    bright for any affordable ``N``: the map is clipped at ``_SPIKE`` x its
+    mean ``|L|`` before the pyramid is built, and the excess ``E_j`` of the
+    few texels above it is summed exactly against the lobe:
+
+        L̃(n) = (1/N) Σ_k L_clip(l_k, lod_k) + Σ_j K(n·d_j) E_j Ω_j / ∫ K dω.
+    """
+    cube = src.projection
+    cos_t, sin_t, phi, pdf = _samples(table, samples)
+    omega_p = 4 * np.pi / (6 * src.size**2)
+    pdf = np.maximum(pdf, 1e-30)  # a lobe can vanish where a sample lands (charlie at 0)
+    nlev = rs.max_levels(src.shape)
+    lod = np.clip(0.5 * np.log2(1.0 / (samples * pdf) / omega_p) + _LOD_BIAS, 0.0, nlev - 1.0)
+    lev = np.minimum(np.floor(lod), nlev - 2).astype(np.int64)
+    frac = lod - lev
+    weight = np.full(samples, 1.0 / samples)
+    area = src.solid_angles()
+    limit = _SPIKE * np.einsum("fhw,fhwc->c", area, np.abs(src.faces)) / (4 * np.pi)
+    limit = limit.astype(np.float32)
+    values = rs.build_pyramid(src.faces, cube, nlev, limit)
+    lw, lh, offsets = rs.level_tables(src.shape)
+    out = np.empty((6 * n * n, src.channels), np.float32)
+    dst = rs.grid(cube, (6, n, n))
+    kl.fis_filter(
+        values,
+        cube.basis_matrix(),
+        float(src.size),
+        lw,
+        lh,
+        offsets,
+        dst,
+        cos_t,
+        sin_t,
+        np.cos(phi),
+        np.sin(phi),
+        weight,
+        lev,
+        frac,
+        out,
+    )
+    bright = np.nonzero(np.any(src.faces > limit, axis=-1))
+    if bright[0].size:
+        excess = np.maximum(src.faces[bright] - limit, 0) * area[bright][:, None]
+        dirs = src.directions()[bright]
+        norm = float(np.sum(table * 2 * np.pi * np.sin(THETA)) * THETA[1])
+        acc = out.astype(np.float64)
+        kl.lobe_add(dst, dirs, excess.astype(np.float64), float(THETA[1]), table, norm, acc)
+        out = acc.astype(np.float32)
+    return EnvMap(out.reshape(6, n, n, -1), cube)
+
+
+def _samples(table: np.ndarray, n: int):
+    """``n`` directions in the lobe's frame with pdf ∝ K, and their pdf (per sr)."""
+    dens = table * 2 * np.pi * np.sin(THETA)
+    cdf = np.concatenate([[0], np.cumsum(0.5 * (dens[1:] + dens[:-1]) * np.diff(THETA))])
+    total = cdf[-1]
+    u1, u2 = hammersley(n)
+    theta = np.interp(u2 * total, cdf, THETA)
+    pdf = np.interp(theta, THETA, table) / total
+    return np.cos(theta), np.sin(theta), 2 * np.pi * u1, pdf
+
+
+def exact(src: EnvMap, normals: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """Brute-force ``Σ_j L_j K(∠(n, d_j)) Ω_j / Σ_j K Ω_j`` over every texel ``j`` of the
+    cube ``src``, at its centre, in float64: the reference, ``(N, C)``."""
+    out = np.zeros((len(normals), src.channels))
+    kl.lobe_convolve(
+        np.ascontiguousarray(normals, np.float64),
+        src.directions().reshape(-1, 3),
+        src.solid_angles().ravel(),
+        src.faces.reshape(-1, src.channels).astype(np.float64),
+        float(THETA[1]),
+        table,
+        out,
+    )
+    return out
