@@ -9,9 +9,11 @@ Everything is measured in one run. See the "Lighting" section of
 1. Speed, on one 2048 x 1024 lat-long (rooitou_park_1k upsampled x2 with
    ``env.to('latlong', 2048)``, or ``lightprobe.sky(2048)`` without the shared
    data): SH9 projection, the 32² irradiance cube from SH, the GGX prefilter
-   chain to 256² faces (``direct``, the default, and ``fis``), the same chain
-   by ``exact`` at 64², and ``dfg_lut(128)``. The first call of each case in
-   this process is reported on its own ("first"). The warm repeats are interleaved: each round runs
+   chain to 256² faces (``direct``, the default, and ``fis``), the renderer's
+   chain (7 levels, Filament's schedule, ``fis`` at 64 samples, and the same
+   by ``direct``), the 6-level chain by ``exact`` at 64², and
+   ``dfg_lut(128)``. The first call of each case in this process is reported
+   on its own ("first"). The warm repeats are interleaved: each round runs
    every case that still needs a repeat, so a burst of load hits all cases.
    "warm" is the median of the rounds.
 2. Accuracy of ``prefilter()`` (``--method``, default ``direct``) against
@@ -179,6 +181,20 @@ def speed(big, quick: bool, repeats: int | None):
             "prefilter ggx fis 256, 6 levels (full chain)",
             None,
             lambda: pf.prefilter(big, lobe="ggx", size=256, method="fis"),
+            n_slow,
+        ),
+        (
+            "renderer's chain: ggx fis 256, 7 filament levels, 64 samples",
+            None,
+            lambda: pf.prefilter(
+                big, size=256, levels=7, schedule="filament", method="fis", samples=64
+            ),
+            n_slow,
+        ),
+        (
+            "renderer's chain with direct",
+            None,
+            lambda: pf.prefilter(big, size=256, levels=7, schedule="filament", method="direct"),
             n_slow,
         ),
         (
