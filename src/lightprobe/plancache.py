@@ -23,7 +23,7 @@ import numpy as np
 
 #: Plans with fewer output texels than this are not written to disk.
 MIN_TEXELS = 1 << 18
-_FORMAT = 2
+_FORMAT = 3
 
 
 def cache_dir() -> Path | None:

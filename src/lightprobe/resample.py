@@ -30,7 +30,10 @@ through the pyramid and the seams into that sum (a sparse operator ``W`` of
 distinct source texels, float32 weights, :func:`kernels.plan.operator_rows`).
 Applying it reads the source directly, with no pyramid built, and its cost is
 the number of distinct texels, not of samples: the thin footprints near a
-lat-long pole get all the samples they need (``_NMAX``) at level 0.
+lat-long pole get all the samples they need (``_NMAX``) at level 0.  Most
+texels (74 % of a 2k lat-long to a 512 cube) are a single bilinear tap, a 2x2
+block of source texels; those are kept as the block's first texel and two
+16-bit fractions, 8 bytes instead of 32, and the rest as a CSR matrix.
 
 Energy.  The rows of ``W`` sum to 1, so a constant map stays constant, but its
 columns, ``c_j = Σ_i Ω_i W_ij``, need not deliver exactly each source texel's
@@ -93,13 +96,19 @@ class SourceLayout:
 class Plan:
     """A conversion as a sparse operator ``W`` over level-0 source texels.
 
-    Output texel ``t`` is ``Σ_k w[k] L[idx[k]]`` over ``ptr[t] <= k < ptr[t+1]``,
-    ``idx`` flat ``(f * H + y) * W + x`` source indices, sorted within a row.
+    Output texel ``t`` is one bilinear tap where ``corner[t] >= 0`` (most
+    texels): the 2x2 block at flat source index ``corner[t]`` (row pitch the
+    source width) with fractions ``frac[t]``, 8 bytes instead of 32 (see
+    :func:`kernels.resample.apply_operator`).  Otherwise it is
+    ``Σ_k w[k] L[idx[k]]`` over ``ptr[t] <= k < ptr[t+1]``, ``idx`` flat
+    ``(f * H + y) * W + x`` source indices, sorted within a row.
     """
 
-    ptr: np.ndarray  # (T + 1,) int32 (int64 from 2^31 entries on)
+    ptr: np.ndarray  # (T + 1,) int32 (int64 from 2^31 entries on); empty rows for taps
     idx: np.ndarray  # (E,) int32
     w: np.ndarray  # (E,) float32
+    corner: np.ndarray  # (T,) int32 first source texel of a single tap's block, or -1
+    frac: np.ndarray  # (T, 2) uint16 its fractions gx, gy in units of 1 / FRAC_ONE
     src_area: np.ndarray  # (N,) float32 solid angle Ω_j of each source texel
     colw: np.ndarray  # (N,) float32 c_j = Σ_i Ω_i W_ij: the energy W delivers of texel j
     full: bool  # both projections cover the whole sphere (solid angles sum to 4π)
@@ -220,7 +229,7 @@ def level_tables(src_shape):
     return lw, lh, offsets
 
 
-_PLAN_ARRAYS = ("ptr", "idx", "w", "src_area", "colw")
+_PLAN_ARRAYS = ("ptr", "idx", "w", "corner", "frac", "src_area", "colw")
 
 
 @lru_cache(maxsize=8)
@@ -230,7 +239,7 @@ def _plan(src, src_shape, dst, dst_shape, mkey, kmax) -> Plan:
     if cached is not None:
         return Plan(*(cached[a] for a in _PLAN_ARRAYS), cached["full"])
     p = _build_plan(src, src_shape, dst, dst_shape, mkey, kmax)
-    if p.ptr.size - 1 >= plancache.MIN_TEXELS:
+    if p.corner.size >= plancache.MIN_TEXELS:
         plancache.store(name, {a: getattr(p, a) for a in _PLAN_ARRAYS}, {"full": p.full})
     return p
 
@@ -254,13 +263,26 @@ def _build_plan(src, src_shape, dst, dst_shape, mkey, kmax) -> Plan:
     for dst_i, src_i in lay.fills:
         redirect[dst_i] = src_i
     args = (sg, dg, m, lev, nx, ny, lw, lh, offsets, redirect, lay.weight, lay.area)
-    ptr, idx, w = _operator(args, cnt, lev)
-    if ptr[-1] < 2**31:
-        ptr = ptr.astype(np.int32)
+    ptr, idx, w, corner, frac = _single_taps(*_operator(args, cnt, lev), src_shape[2])
     src_area = np.ascontiguousarray(src.solid_angles(src_shape).ravel())
     full = all(abs(float(np.sum(a)) - 4 * np.pi) < 1e-6 for a in (src_area, dst_area))
-    colw = kr.column_sums(ptr, idx, w, dst_area, src_area.size)
-    return Plan(ptr, idx, w, src_area.astype(np.float32), colw.astype(np.float32), full)
+    colw = kr.column_sums(ptr, idx, w, corner, frac, src_shape[2], dst_area, src_area.size)
+    return Plan(
+        ptr, idx, w, corner, frac, src_area.astype(np.float32), colw.astype(np.float32), full
+    )
+
+
+def _single_taps(ptr, idx, w, pitch):
+    """The operator's single-bilinear-tap rows as ``corner, frac``
+    (:func:`kernels.plan.single_taps`) and the other rows left in ``ptr, idx, w``."""
+    corner = np.empty(ptr.size - 1, np.int32)
+    frac = np.zeros((ptr.size - 1, 2), np.uint16)
+    kp.single_taps(ptr, idx, w, pitch, corner, frac)
+    n = np.where(corner < 0, np.diff(ptr), 0)
+    keep = np.repeat(corner < 0, np.diff(ptr))
+    ptr = np.concatenate([[0], np.cumsum(n)])
+    ptr = ptr.astype(np.int32 if ptr[-1] < 2**31 else np.int64)
+    return ptr, idx[keep], w[keep], corner, frac
 
 
 #: Entries a group of plan rows may hold before they are packed (32 MB).
@@ -362,8 +384,10 @@ def resample(
         # where the total is positive and not a cancellation (a signed map).
         ok = (e_in > _CANCEL * e_abs) & (e_w > 0)
         scale = np.where(ok, e_in / np.where(ok, e_w, 1.0), 1.0).astype(np.float32)
-    out = np.empty((p.ptr.size - 1, c_n), np.float32)
-    kr.apply_operator(p.ptr, p.idx, p.w, flat, spk, delta, scale, out)
+    out = np.empty((p.corner.size, c_n), np.float32)
+    kr.apply_operator(
+        p.ptr, p.idx, p.w, p.corner, p.frac, src_shape[2], flat, spk, delta, scale, out
+    )
     return out.reshape(*dst_shape, c_n)
 
 

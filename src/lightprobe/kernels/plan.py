@@ -16,6 +16,7 @@ import numba as nb
 import numpy as np
 
 from .projections import ANGULAR, PARABOLOID, SPHERE, from_uv, to_uv
+from .resample import FRAC_ONE, corner_weights
 
 
 @nb.njit(cache=True, inline="always")
@@ -381,6 +382,41 @@ def gather_rows(count, bound, idx, w, slot, bound2, idx2, w2, out_idx, out_w, st
             s = bound2[slot[i]]
             out_idx[k : k + n] = idx2[s : s + n]
             out_w[k : k + n] = w2[s : s + n]
+
+
+#: Largest change of a weight when a row is written as one bilinear tap: the
+#: fixed-point rounding (1 / (2 FRAC_ONE) per fraction) and float32 rounding.
+_TAP_TOL = 2e-5
+
+
+@nb.njit(parallel=True, cache=True)
+def single_taps(ptr, idx, w, pitch, corner, frac):
+    """Rows of the operator ``(ptr, idx, w)`` that are one bilinear tap: the 2x2
+    block ``j, j + 1, j + pitch, j + pitch + 1`` with weights that factor as
+    ``(1 - gx, gx) x (1 - gy, gy)``.  For those, ``corner[t] = j`` and
+    ``frac[t] = (gx, gy)`` in units of ``1 / FRAC_ONE`` (the block's weights
+    are then :func:`~lightprobe.kernels.resample.corner_weights`, each within
+    ``_TAP_TOL`` of the row's); ``corner[t] = -1`` for the other rows.
+
+    From the weights ``w00, w10, w01, w11`` of the block, ``gx = w10 + w11``
+    and ``gy = w01 + w11``.
+    """
+    for t in nb.prange(ptr.size - 1):
+        k = ptr[t]
+        corner[t] = -1
+        if ptr[t + 1] - k != 4:
+            continue
+        j = idx[k]
+        if idx[k + 1] != j + 1 or idx[k + 2] != j + pitch or idx[k + 3] != j + pitch + 1:
+            continue
+        gx = min(max(np.float64(w[k + 1]) + w[k + 3], 0.0), 1.0)
+        gy = min(max(np.float64(w[k + 2]) + w[k + 3], 0.0), 1.0)
+        frac[t, 0] = np.uint16(round(gx * FRAC_ONE))
+        frac[t, 1] = np.uint16(round(gy * FRAC_ONE))
+        w0, w1, w2, w3 = corner_weights(frac, t)
+        err = max(abs(w0 - w[k]), abs(w1 - w[k + 1]), abs(w2 - w[k + 2]), abs(w3 - w[k + 3]))
+        if err <= _TAP_TOL:
+            corner[t] = j
 
 
 @nb.njit(cache=True, inline="always")

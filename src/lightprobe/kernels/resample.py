@@ -219,72 +219,127 @@ def spikes(data, width, rows, limit):
     return idx, exc
 
 
+#: Fixed-point unit of a single-tap row's fractions (uint16): ``g = q / FRAC_ONE``.
+FRAC_ONE = 65535
+
+
+@nb.njit(cache=True, inline="always")
+def corner_weights(frac, t):
+    """Weights of the 2x2 block of single-tap row ``t`` (corner, right, below,
+    below right) from its fixed-point fractions ``frac[t] = (gx, gy)``."""
+    gx = np.float32(frac[t, 0]) * np.float32(1.0 / FRAC_ONE)
+    gy = np.float32(frac[t, 1]) * np.float32(1.0 / FRAC_ONE)
+    hx, hy = np.float32(1.0) - gx, np.float32(1.0) - gy
+    return hx * hy, gx * hy, hx * gy, gx * gy
+
+
 @nb.njit(cache=True)
-def column_sums(ptr, idx, w, g, n_src):
-    """``c = Wᵀ g`` for the sparse operator ``(ptr, idx, w)``, float64."""
+def column_sums(ptr, idx, w, corner, frac, pitch, g, n_src):
+    """``c = Wᵀ g`` for the sparse operator of a plan (see :func:`apply_operator`), float64."""
     c = np.zeros(n_src)
-    for t in range(ptr.size - 1):
+    for t in range(corner.size):
         gt = g[t]
+        j = corner[t]
+        if j >= 0:
+            w0, w1, w2, w3 = corner_weights(frac, t)
+            c[j] += gt * w0
+            c[j + 1] += gt * w1
+            c[j + pitch] += gt * w2
+            c[j + pitch + 1] += gt * w3
         for k in range(ptr[t], ptr[t + 1]):
             c[idx[k]] += gt * w[k]
     return c
 
 
 @nb.njit(parallel=True, cache=True, fastmath=_FAST)
-def apply_operator(ptr, idx, w, data, spk, delta, scale, out):
-    """``out = scale * W (data + δ)``: row ``t`` of ``W`` is ``w[k]`` at source
-    texels ``idx[k]``, ``ptr[t] <= k < ptr[t+1]``, sorted by index.
+def apply_operator(ptr, idx, w, corner, frac, pitch, data, spk, delta, scale, out):
+    """``out = scale * W (data + δ)`` for the sparse operator ``W`` of a plan.
 
+    Row ``t`` is one bilinear tap where ``corner[t] >= 0``: the 2x2 block of
+    source texels ``j, j + 1, j + pitch, j + pitch + 1`` (``j = corner[t]``)
+    with the weights of :func:`corner_weights`.  Otherwise it is ``w[k]`` at
+    source texels ``idx[k]``, ``ptr[t] <= k < ptr[t+1]``, sorted by index.
     ``δ`` is non-zero only at the sorted source texels ``spk`` (``delta`` per
     channel); a row whose index range holds none of them skips the lookup.
     """
-    c_n = data.shape[1]
-    for t in nb.prange(ptr.size - 1):
-        k0, k1 = ptr[t], ptr[t + 1]
-        hit = _spike_range(spk, idx, k0, k1)
-        if c_n == 3:  # RGB: scalar sums, one write per texel
-            if k1 - k0 == 4:  # a single bilinear tap, most rows: unrolled (1.25x)
-                j0, j1, j2, j3 = idx[k0], idx[k0 + 1], idx[k0 + 2], idx[k0 + 3]
-                w0, w1, w2, w3 = w[k0], w[k0 + 1], w[k0 + 2], w[k0 + 3]
-                s0 = w0 * data[j0, 0] + w1 * data[j1, 0] + w2 * data[j2, 0] + w3 * data[j3, 0]
-                s1 = w0 * data[j0, 1] + w1 * data[j1, 1] + w2 * data[j2, 1] + w3 * data[j3, 1]
-                s2 = w0 * data[j0, 2] + w1 * data[j1, 2] + w2 * data[j2, 2] + w3 * data[j3, 2]
-            else:
-                s0 = s1 = s2 = np.float32(0.0)
-                for k in range(k0, k1):
-                    j, wk = idx[k], w[k]
-                    s0 += wk * data[j, 0]
-                    s1 += wk * data[j, 1]
-                    s2 += wk * data[j, 2]
-            if hit:
-                for k in range(k0, k1):
-                    q = np.searchsorted(spk, idx[k])
-                    if q < spk.size and spk[q] == idx[k]:
-                        s0 += w[k] * delta[q, 0]
-                        s1 += w[k] * delta[q, 1]
-                        s2 += w[k] * delta[q, 2]
+    for t in nb.prange(corner.size):
+        if data.shape[1] == 3:  # RGB: scalar sums, one write per texel
+            s0, s1, s2 = _row_rgb(ptr, idx, w, corner, frac, pitch, data, t)
             out[t, 0], out[t, 1], out[t, 2] = s0 * scale[0], s1 * scale[1], s2 * scale[2]
-            continue
-        for c in range(c_n):
-            out[t, c] = 0.0
-        for k in range(k0, k1):
-            j, wk = idx[k], w[k]
-            for c in range(c_n):
-                out[t, c] += wk * data[j, c]
-        if hit:
-            for k in range(k0, k1):
-                q = np.searchsorted(spk, idx[k])
-                if q < spk.size and spk[q] == idx[k]:
-                    for c in range(c_n):
-                        out[t, c] += w[k] * delta[q, c]
-        for c in range(c_n):
-            out[t, c] *= scale[c]
+        else:
+            for c in range(data.shape[1]):
+                out[t, c] = _row_channel(ptr, idx, w, corner, frac, pitch, data, t, c) * scale[c]
+        if spk.size:
+            _row_spikes(ptr, idx, w, corner, frac, pitch, spk, delta, scale, t, out)
 
 
 @nb.njit(cache=True, inline="always")
-def _spike_range(spk, idx, k0, k1):
-    """Whether some bright texel ``spk`` lies in the index range of row ``k0:k1``."""
-    if spk.size == 0 or k1 <= k0:
+def _row_rgb(ptr, idx, w, corner, frac, pitch, data, t):
+    """Row ``t`` of :func:`apply_operator` applied to RGB ``data``, unscaled."""
+    j = corner[t]
+    if j >= 0:
+        w0, w1, w2, w3 = corner_weights(frac, t)
+        j1, j2, j3 = j + 1, j + pitch, j + pitch + 1
+        s0 = w0 * data[j, 0] + w1 * data[j1, 0] + w2 * data[j2, 0] + w3 * data[j3, 0]
+        s1 = w0 * data[j, 1] + w1 * data[j1, 1] + w2 * data[j2, 1] + w3 * data[j3, 1]
+        s2 = w0 * data[j, 2] + w1 * data[j1, 2] + w2 * data[j2, 2] + w3 * data[j3, 2]
+        return s0, s1, s2
+    s0 = s1 = s2 = np.float32(0.0)
+    for k in range(ptr[t], ptr[t + 1]):
+        jk, wk = idx[k], w[k]
+        s0 += wk * data[jk, 0]
+        s1 += wk * data[jk, 1]
+        s2 += wk * data[jk, 2]
+    return s0, s1, s2
+
+
+@nb.njit(cache=True, inline="always")
+def _row_channel(ptr, idx, w, corner, frac, pitch, data, t, c):
+    """Row ``t`` of :func:`apply_operator` applied to channel ``c`` of ``data``, unscaled."""
+    j = corner[t]
+    if j >= 0:
+        w0, w1, w2, w3 = corner_weights(frac, t)
+        return (
+            w0 * data[j, c]
+            + w1 * data[j + 1, c]
+            + w2 * data[j + pitch, c]
+            + w3 * data[j + pitch + 1, c]
+        )
+    v = np.float32(0.0)
+    for k in range(ptr[t], ptr[t + 1]):
+        v += w[k] * data[idx[k], c]
+    return v
+
+
+@nb.njit(cache=True)
+def _row_spikes(ptr, idx, w, corner, frac, pitch, spk, delta, scale, t, out):
+    """``out[t] += scale * W[t] δ``: row ``t``'s share of the bright texels' δ."""
+    j, k0, k1 = corner[t], ptr[t], ptr[t + 1]
+    if j >= 0:
+        if _spike_range(spk, j, j + pitch + 1):
+            w0, w1, w2, w3 = corner_weights(frac, t)
+            _add_spike(spk, delta, scale, j, w0, out, t)
+            _add_spike(spk, delta, scale, j + 1, w1, out, t)
+            _add_spike(spk, delta, scale, j + pitch, w2, out, t)
+            _add_spike(spk, delta, scale, j + pitch + 1, w3, out, t)
+    elif k1 > k0 and _spike_range(spk, idx[k0], idx[k1 - 1]):
+        for k in range(k0, k1):
+            _add_spike(spk, delta, scale, idx[k], w[k], out, t)
+
+
+@nb.njit(cache=True, inline="always")
+def _spike_range(spk, lo, hi):
+    """Whether some bright texel ``spk`` lies in the index range ``lo..hi``."""
+    if spk.size == 0 or hi < spk[0] or lo > spk[-1]:
         return False
-    q = np.searchsorted(spk, idx[k0])
-    return q < spk.size and spk[q] <= idx[k1 - 1]
+    q = np.searchsorted(spk, lo)
+    return q < spk.size and spk[q] <= hi
+
+
+@nb.njit(cache=True, inline="always")
+def _add_spike(spk, delta, scale, j, wk, out, t):
+    """``out[t] += scale * wk * delta`` of source texel ``j`` when it is a bright texel."""
+    q = np.searchsorted(spk, j)
+    if q < spk.size and spk[q] == j:
+        for c in range(out.shape[1]):
+            out[t, c] += scale[c] * wk * delta[q, c]
