@@ -99,17 +99,18 @@ class Plan:
     Output texel ``t`` is one bilinear tap where ``corner[t] >= 0`` (most
     texels): the 2x2 block at flat source index ``corner[t]`` (row pitch the
     source width) with fractions ``frac[t]``, 8 bytes instead of 32 (see
-    :func:`kernels.resample.apply_operator`).  Otherwise it is
-    ``Σ_k w[k] L[idx[k]]`` over ``ptr[t] <= k < ptr[t+1]``, ``idx`` flat
-    ``(f * H + y) * W + x`` source indices, sorted within a row.
+    :func:`kernels.resample.apply_operator`).  Otherwise it is row
+    ``r = -1 - corner[t]`` of a CSR matrix: ``Σ_k w[k] L[idx[k]]`` over
+    ``ptr[r] <= k < ptr[r+1]``, ``idx`` flat ``(f * H + y) * W + x`` source
+    indices, sorted within a row.
     """
 
-    ptr: np.ndarray  # (T + 1,) int32 (int64 from 2^31 entries on); empty rows for taps
+    ptr: np.ndarray  # (R + 1,) int32 (int64 from 2^31 entries on): the R CSR rows
     idx: np.ndarray  # (E,) int32
     w: np.ndarray  # (E,) float32
-    corner: np.ndarray  # (T,) int32 first source texel of a single tap's block, or -1
+    corner: np.ndarray  # (T,) int32 first source texel of a single tap's block, or -1 - r
     frac: np.ndarray  # (T, 2) uint16 its fractions gx, gy in units of 1 / FRAC_ONE
-    src_area: np.ndarray  # (N,) float32 solid angle Ω_j of each source texel
+    src_area: np.ndarray  # (A, 1 or W) float32 Ω of source row r in src_area[r % A]
     colw: np.ndarray  # (N,) float32 c_j = Σ_i Ω_i W_ij: the energy W delivers of texel j
     full: bool  # both projections cover the whole sphere (solid angles sum to 4π)
 
@@ -264,25 +265,43 @@ def _build_plan(src, src_shape, dst, dst_shape, mkey, kmax) -> Plan:
         redirect[dst_i] = src_i
     args = (sg, dg, m, lev, nx, ny, lw, lh, offsets, redirect, lay.weight, lay.area)
     ptr, idx, w, corner, frac = _single_taps(*_operator(args, cnt, lev), src_shape[2])
-    src_area = np.ascontiguousarray(src.solid_angles(src_shape).ravel())
+    src_area = src.solid_angles(src_shape)
     full = all(abs(float(np.sum(a)) - 4 * np.pi) < 1e-6 for a in (src_area, dst_area))
     colw = kr.column_sums(ptr, idx, w, corner, frac, src_shape[2], dst_area, src_area.size)
-    return Plan(
-        ptr, idx, w, corner, frac, src_area.astype(np.float32), colw.astype(np.float32), full
-    )
+    area = _row_areas(src_area).astype(np.float32)
+    return Plan(ptr, idx, w, corner, frac, area, colw.astype(np.float32), full)
 
 
 def _single_taps(ptr, idx, w, pitch):
     """The operator's single-bilinear-tap rows as ``corner, frac``
-    (:func:`kernels.plan.single_taps`) and the other rows left in ``ptr, idx, w``."""
+    (:func:`kernels.plan.single_taps`) and the other rows left in a CSR
+    matrix ``ptr, idx, w`` of their own, row ``r`` for ``corner = -1 - r``."""
     corner = np.empty(ptr.size - 1, np.int32)
     frac = np.zeros((ptr.size - 1, 2), np.uint16)
     kp.single_taps(ptr, idx, w, pitch, corner, frac)
-    n = np.where(corner < 0, np.diff(ptr), 0)
-    keep = np.repeat(corner < 0, np.diff(ptr))
-    ptr = np.concatenate([[0], np.cumsum(n)])
+    csr = corner < 0
+    corner[csr] = -1 - np.arange(np.count_nonzero(csr))
+    keep = np.repeat(csr, np.diff(ptr))
+    ptr = np.concatenate([[0], np.cumsum(np.diff(ptr)[csr])])
     ptr = ptr.astype(np.int32 if ptr[-1] < 2**31 else np.int64)
     return ptr, idx[keep], w[keep], corner, frac
+
+
+def _row_areas(area: np.ndarray) -> np.ndarray:
+    """Texel solid angles ``(F, H, W)`` as the fewest rows that repeat: ``(A, W)``
+    with source row ``r`` (of ``F * H``) in row ``r % A`` (``A = H`` when every
+    face has the same table, as a cube's), one column when each row is constant
+    (a lat-long)."""
+    f, h, w = area.shape
+    rows = area[0] if np.array_equal(area, np.broadcast_to(area[:1], area.shape)) else area
+    rows = rows.reshape(-1, w)
+    return rows[:, :1] if np.array_equal(rows, np.broadcast_to(rows[:, :1], rows.shape)) else rows
+
+
+def _texel_areas(area: np.ndarray, width: int, texels: np.ndarray) -> np.ndarray:
+    """Solid angles of flat source ``texels`` from :func:`_row_areas`'s table."""
+    col = texels % width if area.shape[1] > 1 else 0
+    return area[(texels // width) % area.shape[0], col]
 
 
 #: Entries a group of plan rows may hold before they are packed (32 MB).
@@ -376,7 +395,8 @@ def resample(
         if rows.size:
             # A bright texel's excess goes through W diag(Ω / c): exactly its energy.
             spk, excess = kr.spikes(flat, src_shape[2], rows, limit)
-            a, c = p.src_area[spk].astype(np.float64), p.colw[spk].astype(np.float64)
+            a = _texel_areas(p.src_area, src_shape[2], spk).astype(np.float64)
+            c = p.colw[spk].astype(np.float64)
             gain = np.where(c > 0, a / np.where(c > 0, c, 1.0) - 1.0, 0.0)
             delta = (excess * gain[:, None]).astype(np.float32)
             e_w = e_w + (c[:, None] * delta).sum(axis=0)

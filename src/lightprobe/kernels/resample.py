@@ -140,22 +140,27 @@ def source_stats(data, area, colw, width, c_n):
     ``Σ c L`` and ``max L``, as ``(rows, 4, C)`` float64 (summed within a row
     in float32 for RGB: relative error ~1e-6, far inside the 1e-4 budget).
 
-    ``data`` is the flat ``(N * C,)`` pixels, ``area`` the texels' solid
-    angles ``Ω`` and ``colw`` what the operator delivers of each texel,
-    ``c_j = Σ_i Ω_i W_ij``.  The maximum includes texels of zero solid angle
-    (outside a disc): a spike found there has ``c = 0`` and changes nothing.
+    ``data`` is the flat ``(N * C,)`` pixels, ``area (A, 1 or width)`` the
+    texels' solid angles ``Ω`` (row ``r`` in ``area[r % A]``, one value for
+    the whole row when it has one column) and ``colw`` what the operator
+    delivers of each texel, ``c_j = Σ_i Ω_i W_ij``.  The maximum includes
+    texels of zero solid angle (outside a disc): a spike found there has
+    ``c = 0`` and changes nothing.
     """
     rows = data.size // (width * c_n)
     out = np.empty((rows, 4, c_n))
     for r in nb.prange(rows):
+        ar = area[r % area.shape[0]]
+        step = 1 if ar.size > 1 else 0
         if c_n == 3:  # scalar float32 sums within a row: they vectorise (2x)
-            _row_stats3(data, area, colw, r * width, width, out[r])
+            _row_stats3(data, ar, step, colw, r * width, width, out[r])
             continue
         acc = np.zeros((4, c_n))
         for c in range(c_n):
             acc[3, c] = data[r * width * c_n + c]
-        for k in range(r * width, (r + 1) * width):
-            a, g = area[k], colw[k]
+        for x in range(width):
+            k = r * width + x
+            a, g = ar[x * step], colw[k]
             for c in range(c_n):
                 v = data[k * c_n + c]
                 acc[0, c] += a * v
@@ -167,12 +172,14 @@ def source_stats(data, area, colw, width, c_n):
 
 
 @nb.njit(cache=True, fastmath=_FAST, inline="always")
-def _row_stats3(data, area, colw, k0, width, out):
-    """:func:`source_stats` of one row of RGB texels ``k0 .. k0 + width``."""
+def _row_stats3(data, ar, step, colw, k0, width, out):
+    """:func:`source_stats` of one row of RGB texels ``k0 .. k0 + width``, of
+    solid angles ``ar[x * step]``."""
     s0 = s1 = s2 = b0 = b1 = b2 = g0 = g1 = g2 = np.float32(0.0)
     m0, m1, m2 = data[3 * k0], data[3 * k0 + 1], data[3 * k0 + 2]
-    for k in range(k0, k0 + width):
-        a, g = area[k], colw[k]
+    for x in range(width):
+        k = k0 + x
+        a, g = ar[x * step], colw[k]
         v0, v1, v2 = data[3 * k], data[3 * k + 1], data[3 * k + 2]
         s0 += a * v0
         s1 += a * v1
@@ -246,8 +253,9 @@ def column_sums(ptr, idx, w, corner, frac, pitch, g, n_src):
             c[j + 1] += gt * w1
             c[j + pitch] += gt * w2
             c[j + pitch + 1] += gt * w3
-        for k in range(ptr[t], ptr[t + 1]):
-            c[idx[k]] += gt * w[k]
+        else:
+            for k in range(ptr[-1 - j], ptr[-j]):
+                c[idx[k]] += gt * w[k]
     return c
 
 
@@ -255,10 +263,11 @@ def column_sums(ptr, idx, w, corner, frac, pitch, g, n_src):
 def apply_operator(ptr, idx, w, corner, frac, pitch, data, spk, delta, scale, out):
     """``out = scale * W (data + δ)`` for the sparse operator ``W`` of a plan.
 
-    Row ``t`` is one bilinear tap where ``corner[t] >= 0``: the 2x2 block of
-    source texels ``j, j + 1, j + pitch, j + pitch + 1`` (``j = corner[t]``)
-    with the weights of :func:`corner_weights`.  Otherwise it is ``w[k]`` at
-    source texels ``idx[k]``, ``ptr[t] <= k < ptr[t+1]``, sorted by index.
+    Row ``t`` is one bilinear tap where ``j = corner[t] >= 0``: the 2x2 block
+    of source texels ``j, j + 1, j + pitch, j + pitch + 1`` with the weights
+    of :func:`corner_weights`.  Otherwise it is row ``r = -1 - j`` of the CSR
+    part: ``w[k]`` at source texels ``idx[k]``, ``ptr[r] <= k < ptr[r+1]``,
+    sorted by index.
     ``δ`` is non-zero only at the sorted source texels ``spk`` (``delta`` per
     channel); a row whose index range holds none of them skips the lookup.
     """
@@ -285,7 +294,7 @@ def _row_rgb(ptr, idx, w, corner, frac, pitch, data, t):
         s2 = w0 * data[j, 2] + w1 * data[j1, 2] + w2 * data[j2, 2] + w3 * data[j3, 2]
         return s0, s1, s2
     s0 = s1 = s2 = np.float32(0.0)
-    for k in range(ptr[t], ptr[t + 1]):
+    for k in range(ptr[-1 - j], ptr[-j]):
         jk, wk = idx[k], w[k]
         s0 += wk * data[jk, 0]
         s1 += wk * data[jk, 1]
@@ -306,15 +315,15 @@ def _row_channel(ptr, idx, w, corner, frac, pitch, data, t, c):
             + w3 * data[j + pitch + 1, c]
         )
     v = np.float32(0.0)
-    for k in range(ptr[t], ptr[t + 1]):
+    for k in range(ptr[-1 - j], ptr[-j]):
         v += w[k] * data[idx[k], c]
     return v
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _row_spikes(ptr, idx, w, corner, frac, pitch, spk, delta, scale, t, out):
     """``out[t] += scale * W[t] δ``: row ``t``'s share of the bright texels' δ."""
-    j, k0, k1 = corner[t], ptr[t], ptr[t + 1]
+    j = corner[t]
     if j >= 0:
         if _spike_range(spk, j, j + pitch + 1):
             w0, w1, w2, w3 = corner_weights(frac, t)
@@ -322,7 +331,9 @@ def _row_spikes(ptr, idx, w, corner, frac, pitch, spk, delta, scale, t, out):
             _add_spike(spk, delta, scale, j + 1, w1, out, t)
             _add_spike(spk, delta, scale, j + pitch, w2, out, t)
             _add_spike(spk, delta, scale, j + pitch + 1, w3, out, t)
-    elif k1 > k0 and _spike_range(spk, idx[k0], idx[k1 - 1]):
+        return
+    k0, k1 = ptr[-1 - j], ptr[-j]
+    if k1 > k0 and _spike_range(spk, idx[k0], idx[k1 - 1]):
         for k in range(k0, k1):
             _add_spike(spk, delta, scale, idx[k], w[k], out, t)
 
