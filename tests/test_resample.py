@@ -345,6 +345,30 @@ def test_plan_rows_packed_the_same_in_any_grouping(monkeypatch):
         np.testing.assert_array_equal(getattr(small, name), getattr(ref, name))
 
 
+@pytest.mark.parametrize(
+    "src, n_src, dst, n_dst", [(LatLong(), 256, Cube(), 64), (Cube(), 64, LatLong(), 256)]
+)
+def test_single_tap_rows_are_the_operator(monkeypatch, src, n_src, dst, n_dst):
+    """Rows kept as one bilinear tap (a corner texel and two 16-bit fractions)
+    give what their CSR entries gave, and they are most of the rows at the
+    benchmark's ratio (a 4N lat-long and an N cube)."""
+    from lightprobe import resample as rs
+
+    key = rs._key(np.eye(3))
+    args = (src, src.shape(n_src), dst, dst.shape(n_dst), key, rs.KMAX)
+    compact = rs._build_plan(*args)
+    monkeypatch.setattr(rs.kp, "single_taps", lambda *a: a[4].fill(-1))
+    listed = rs._build_plan(*args)
+    assert np.mean(compact.corner >= 0) > 0.5 and np.all(listed.corner < 0)
+    np.testing.assert_allclose(compact.colw, listed.colw, rtol=1e-4)
+    data = np.random.default_rng(3).random((*src.shape(n_src), 3), np.float32)
+    out = []
+    for p in (compact, listed):
+        monkeypatch.setattr(rs, "plan", lambda *a, p=p: p)
+        out.append(resample(data, src, dst, dst.shape(n_dst), preserve_energy=False))
+    np.testing.assert_allclose(out[0], out[1], atol=2e-5)
+
+
 # --------------------------------------------------------------------------
 # Energy and the white furnace.
 
