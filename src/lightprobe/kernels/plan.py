@@ -396,7 +396,8 @@ def single_taps(ptr, idx, w, pitch, corner, frac):
     ``(1 - gx, gx) x (1 - gy, gy)``.  For those, ``corner[t] = j`` and
     ``frac[t] = (gx, gy)`` in units of ``1 / FRAC_ONE`` (the block's weights
     are then :func:`~lightprobe.kernels.resample.corner_weights`, each within
-    ``_TAP_TOL`` of the row's); ``corner[t] = -1`` for the other rows.
+    ``_TAP_TOL`` of the row's); ``corner[t] = -1`` and ``frac[t] = 0`` for the
+    other rows.
 
     From the weights ``w00, w10, w01, w11`` of the block, ``gx = w10 + w11``
     and ``gy = w01 + w11``.
@@ -417,6 +418,8 @@ def single_taps(ptr, idx, w, pitch, corner, frac):
         err = max(abs(w0 - w[k]), abs(w1 - w[k + 1]), abs(w2 - w[k + 2]), abs(w3 - w[k + 3]))
         if err <= _TAP_TOL:
             corner[t] = j
+        else:
+            frac[t, 0] = frac[t, 1] = 0
 
 
 @nb.njit(cache=True, inline="always")
