@@ -1,7 +1,7 @@
 """Plans kept on disk between processes, so a repeated conversion skips building one.
 
 A plan (see :mod:`lightprobe.resample`) depends only on geometry, and for a
-2k lat-long to a 512 cube it takes seconds to build and ~90 MB to
+2k lat-long to a 512 cube it takes seconds to build and ~53 MB to
 keep.  Like numba's compiled kernels, plans are cached on disk: one folder
 of ``.npy`` files per plan, memory-mapped on load, under
 ``$LIGHTPROBE_CACHE`` (default ``~/.cache/lightprobe/plans``; ``off``
@@ -23,7 +23,7 @@ import numpy as np
 
 #: Plans with fewer output texels than this are not written to disk.
 MIN_TEXELS = 1 << 18
-_FORMAT = 2
+_FORMAT = 3
 
 
 def cache_dir() -> Path | None:
