@@ -189,8 +189,7 @@ def rasterize(scr, tri_obj, obj_sphere, obj_inv, cam, width, height, band, tri, 
 @nb.njit(parallel=True, cache=True)
 def compact(tri):
     """Covered samples ``(row, column, triangle)`` and their flat pixel indices,
-    then the uncovered ``(row, column)`` and theirs, in row-major order (rows
-    counted, then filled, in parallel)."""
+    in row-major order (rows counted, then filled, in parallel)."""
     h, w = tri.shape
     covered = np.zeros(h + 1, np.int64)
     for j in nb.prange(h):
@@ -199,25 +198,17 @@ def compact(tri):
             n += tri[j, i] >= 0
         covered[j + 1] = n
     start = np.cumsum(covered)
-    n = start[-1]
-    samples = np.empty((n, 3), np.int64)
-    pix = np.empty(n, np.int64)
-    bg = np.empty((h * w - n, 2), np.int64)
-    bg_pix = np.empty(h * w - n, np.int64)
+    samples = np.empty((start[-1], 3), np.int64)
+    pix = np.empty(start[-1], np.int64)
     for j in nb.prange(h):
         a = start[j]
-        b = j * w - start[j]
         for i in range(w):
             t = tri[j, i]
             if t >= 0:
                 samples[a, 0], samples[a, 1], samples[a, 2] = j, i, t
                 pix[a] = j * w + i
                 a += 1
-            else:
-                bg[b, 0], bg[b, 1] = j, i
-                bg_pix[b] = j * w + i
-                b += 1
-    return samples, pix, bg, bg_pix
+    return samples, pix
 
 
 @nb.njit(parallel=True, cache=True)

@@ -1,10 +1,20 @@
 """Kernels of the renderer's shading: environment lookups, Fresnel, materials.
 
-The shading kernel evaluates a material (one row of the material table whose
-columns are below) against environment textures.  An environment texture is
-the padded, seam-filled pyramid of :mod:`lightprobe.resample` (``values,
-weight, grid, lw, lh, offsets, nlev, frame_t``) read with its ``tap``:
-seam-aware bilinear at one level, linear between levels.
+Each kernel shades one kind of point (the skybox, mirrors, the split sum's
+specular term, the diffuse term) against one environment texture: the
+padded, seam-filled pyramid of :mod:`lightprobe.resample` (``values, weight,
+all_valid, grid, lw, lh, offsets, nlev, frame_t``), read seam-aware
+bilinear at one level, linear between levels.  Material rows are the
+material table's, with the columns below.
+
+A texture is unpacked once per kernel call, never per point: numba counts
+references to arrays, and an array taken out of a tuple, or handed to a
+function that is not inlined, inside the point loop costs atomic increments
+and decrements on every point (with two threads contending for them they
+were most of the lookup's time).  So the loops call ``to_uv`` (which counts
+nothing) and address the level with :func:`texel`, the arithmetic of
+:func:`lightprobe.kernels.plan.tap` on scalars (``tap`` takes the level
+tables as arrays and counts four references per call).
 """
 
 from __future__ import annotations
@@ -15,7 +25,8 @@ import numba as nb
 import numpy as np
 
 from .lighting import sh_eval
-from .plan import tap
+from .plan import to_index
+from .projections import to_uv
 from .raster import ray
 from .resample import bilinear
 
@@ -38,56 +49,96 @@ M_COLUMNS = 20
 
 
 @nb.njit(cache=True, inline="always")
-def lookup(tex, x, y, z, lod):
-    """Radiance ``(r, g, b)`` along unit ``(x, y, z)`` from an environment texture
-    at ``lod`` (bilinear within a level, linear between levels).  Texels of
-    weight 0 (outside a disc) drop out and the rest are renormalised, unless
-    the texture has none (``all_valid``)."""
-    values, weight, all_valid, grid, lw, lh, offsets, nlev, frame_t = tex
-    sk, sb, srx, sry, _, sh, sw = grid
-    qx = frame_t[0, 0] * x + frame_t[0, 1] * y + frame_t[0, 2] * z
-    qy = frame_t[1, 0] * x + frame_t[1, 1] * y + frame_t[1, 2] * z
-    qz = frame_t[2, 0] * x + frame_t[2, 1] * y + frame_t[2, 2] * z
-    lv = min(max(lod, 0.0), nlev - 1.0)
-    l0 = int(lv)
-    frac = lv - l0
+def _rotate(m, x, y, z):
+    """``m (3, 3)`` times ``(x, y, z)``."""
+    return (
+        m[0, 0] * x + m[0, 1] * y + m[0, 2] * z,
+        m[1, 0] * x + m[1, 1] * y + m[1, 2] * z,
+        m[2, 0] * x + m[2, 1] * y + m[2, 2] * z,
+    )
+
+
+@nb.njit(cache=True, inline="always")
+def texel(f, u, v, rule_x, rule_y, h, w, lev, lev_w, lev_h, lev_offset):
+    """``tap``'s bilinear tap ``(base, pitch, fx, fy)`` of ``(face, u, v)`` at level
+    ``lev``, whose width, height and offset in the pyramid are ``lev_w, lev_h,
+    lev_offset``: level ``l`` texel ``i`` covers level-0 texels ``[i 2^l,
+    (i + 1) 2^l)`` and every level has a one-texel pad."""
+    scale = float(1 << lev)
+    gx = (to_index(u, w, rule_x) + 0.5) / scale + 0.5
+    gy = (to_index(v, h, rule_y) + 0.5) / scale + 0.5
+    ix = min(max(math.floor(gx), 0.0), float(lev_w))
+    iy = min(max(math.floor(gy), 0.0), float(lev_h))
+    pitch = lev_w + 2
+    base = lev_offset + (f * (lev_h + 2) + int(iy)) * pitch + int(ix)
+    return base, pitch, min(max(gx - ix, 0.0), 1.0), min(max(gy - iy, 0.0), 1.0)
+
+
+@nb.njit(cache=True, inline="always")
+def _channel(values, o, s, w00, w10, w01, w11, c):
+    return (
+        w00 * values[o, c]
+        + w10 * values[o + 1, c]
+        + w01 * values[o + s, c]
+        + w11 * values[o + s + 1, c]
+    )
+
+
+@nb.njit(cache=True, inline="always")
+def _level(values, weight, all_valid, o, s, gx, gy, wl):
+    """``wl`` times the radiance ``(r, g, b)`` of the 2×2 block at ``o``
+    (pitch ``s``, fractions ``gx, gy``): bilinear, or, unless ``all_valid``,
+    over the texels of non-zero ``weight`` renormalised (zero if none is).
+    A one- or two-channel texture repeats its last channel."""
     c1 = min(1, values.shape[1] - 1)
     c2 = min(2, values.shape[1] - 1)
-    r = g = b = 0.0
-    for step in range(2):
-        wl = 1.0 - frac if step == 0 else frac
-        if wl == 0.0:
-            continue
-        lev = min(l0 + step, nlev - 1)
-        o, s, gx, gy = tap(sk, sb, srx, sry, sh, sw, lw, lh, offsets, qx, qy, qz, lev)
-        if all_valid:
-            w00, w10 = (1.0 - gx) * (1.0 - gy) * wl, gx * (1.0 - gy) * wl
-            w01, w11, ws = (1.0 - gx) * gy * wl, gx * gy * wl, 1.0
-        else:
-            w00, w10, w01, w11, ws = bilinear(weight, o, s, gx, gy)
-            if ws > 0.0:
-                f = wl / ws
-                w00, w10, w01, w11 = w00 * f, w10 * f, w01 * f, w11 * f
-        if ws > 0.0:
-            r += w00 * values[o, 0] + w10 * values[o + 1, 0]
-            r += w01 * values[o + s, 0] + w11 * values[o + s + 1, 0]
-            g += w00 * values[o, c1] + w10 * values[o + 1, c1]
-            g += w01 * values[o + s, c1] + w11 * values[o + s + 1, c1]
-            b += w00 * values[o, c2] + w10 * values[o + 1, c2]
-            b += w01 * values[o + s, c2] + w11 * values[o + s + 1, c2]
-    return r, g, b
+    if all_valid:
+        w00, w10 = (1.0 - gx) * (1.0 - gy) * wl, gx * (1.0 - gy) * wl
+        w01, w11 = (1.0 - gx) * gy * wl, gx * gy * wl
+    else:
+        w00, w10, w01, w11, ws = bilinear(weight, o, s, gx, gy)
+        if ws <= 0.0:
+            return 0.0, 0.0, 0.0
+        f = wl / ws
+        w00, w10, w01, w11 = w00 * f, w10 * f, w01 * f, w11 * f
+    return (
+        _channel(values, o, s, w00, w10, w01, w11, 0),
+        _channel(values, o, s, w00, w10, w01, w11, c1),
+        _channel(values, o, s, w00, w10, w01, w11, c2),
+    )
 
 
-@nb.njit(cache=True, nogil=True, fastmath=True)
-def skybox(lo, hi, samples, dest, cam, width, height, tex, out):
-    """Background: the environment along ``eye → pixel centre`` of samples
-    ``lo:hi`` ``(row, column)`` (the direction of world position − camera),
-    into rows ``dest`` of ``out``."""
-    for s in range(lo, hi):
-        dx, dy, dz = ray(cam, width, height, samples[s, 1] + 0.5, samples[s, 0] + 0.5)
-        inv = 1.0 / math.sqrt(dx * dx + dy * dy + dz * dz)
-        d = dest[s]
-        out[d, 0], out[d, 1], out[d, 2] = lookup(tex, dx * inv, dy * inv, dz * inv, 0.0)
+@nb.njit(cache=True, inline="always")
+def _facing(normal, view, p):
+    """Point ``p``'s normal turned toward the eye (two-sided), its view and n·v."""
+    nx, ny, nz = normal[p, 0], normal[p, 1], normal[p, 2]
+    vx, vy, vz = view[p, 0], view[p, 1], view[p, 2]
+    nov = nx * vx + ny * vy + nz * vz
+    if nov < 0.0:
+        return -nx, -ny, -nz, vx, vy, vz, -nov
+    return nx, ny, nz, vx, vy, vz, nov
+
+
+@nb.njit(parallel=True, cache=True, fastmath=True)
+def skybox(tri, cam, tex, out):
+    """Background: the environment along ``eye → pixel centre`` (the direction
+    of world position − camera) of every pixel ``(j, i)`` with ``tri[j, i] < 0``
+    (nothing drawn), into row ``j W + i`` of ``out``; rows in parallel."""
+    values, weight, all_valid, grid, lw, lh, offsets, _, frame_t = tex
+    kind, basis, rule_x, rule_y, _, h, w = grid
+    w0, h0, off0 = lw[0], lh[0], offsets[0]
+    height, width = tri.shape
+    for j in nb.prange(height):
+        for i in range(width):
+            if tri[j, i] >= 0:
+                continue
+            dx, dy, dz = ray(cam, width, height, i + 0.5, j + 0.5)
+            inv = 1.0 / math.sqrt(dx * dx + dy * dy + dz * dz)
+            qx, qy, qz = _rotate(frame_t, dx * inv, dy * inv, dz * inv)
+            f, u, v = to_uv(kind, basis, qx, qy, qz)
+            o, s, gx, gy = texel(f, u, v, rule_x, rule_y, h, w, 0, w0, h0, off0)
+            q = j * width + i
+            out[q, 0], out[q, 1], out[q, 2] = _level(values, weight, all_valid, o, s, gx, gy, 1.0)
 
 
 @nb.njit(cache=True, inline="always")
@@ -124,6 +175,22 @@ def fresnel_conductor(cos_i, eta, k):
 
 
 @nb.njit(cache=True, inline="always")
+def _mirror_factor(mats, m, c, nov):
+    """Material ``m``'s Fresnel reflectance times tint in channel ``c`` at ``cos θ = nov``."""
+    mode = int(mats[m, M_FRESNEL])
+    if mode == F_NONE:
+        fr = 1.0
+    elif mode == F_SCHLICK:
+        f0 = mats[m, M_F0 + c]
+        fr = f0 + (1.0 - f0) * (1.0 - nov) ** 5
+    elif mode == F_DIELECTRIC:
+        fr = fresnel_dielectric(nov, mats[m, M_IOR])
+    else:
+        fr = fresnel_conductor(nov, mats[m, M_ETA + c], mats[m, M_K + c])
+    return fr * mats[m, M_TINT + c]
+
+
+@nb.njit(cache=True, inline="always")
 def _lut(lut, nov, rough):
     """Bilinear DFG lookup, texel centres at ``(i + ½)/N`` (columns n·v, rows roughness)."""
     n_r, n_v = lut.shape[0], lut.shape[1]
@@ -141,95 +208,108 @@ def _lut(lut, nov, rough):
 
 
 @nb.njit(cache=True, nogil=True, fastmath=True)
-def shade(
-    lo,
-    hi,
-    normal,
-    view,
-    mat_id,
-    dest,
-    mats,
-    sharp,
-    glossy,
-    rough_scale,
-    lut,
-    irr_sh,
-    sh_norm,
-    irr,
-    use_irr,
-    out,
-):
-    """Outgoing radiance at shading points ``lo:hi`` (unit ``normal``, ``view``
-    toward the eye) into rows ``dest`` of ``out``.  Serial and GIL-free:
-    callers run chunks in threads (the texture tuples cannot enter a parallel
-    loop).
-
-    - mirror: ``F(θ) tint L(r)``, ``r = 2(n·v)n − v``, ``cos θ = n·v``;
-    - split sum: ``L̃(d, ρ) (F0 A + B) + (1 − m) base E(n)/π`` with ``L̃`` the
-      prefiltered chain at ``lod = ρ (2 − ρ) rough_scale`` (Filament's schedule),
-      ``(A, B)`` the DFG table, and ``d`` the lobe's dominant direction
-      ``normalize(mix(n, r, (1 − α)(√(1 − α) + α)))``, α = ρ² (*Lagarde & de
-      Rousiers 2014, "Moving Frostbite to Physically Based Rendering"*);
-    - diffuse: ``base E(n)/π``.
-
-    ``E`` is the irradiance from nine SH coefficients ``irr_sh`` (already
-    convolved with the cosine), or the irradiance texture ``irr`` when
-    ``use_irr``.  A normal facing away from the eye is flipped (two-sided).
-    """
-    y = np.empty(9)
-    rgb = np.empty(3)
-    e = np.empty(3)
+def mirror(lo, hi, normal, view, mat_id, dest, mats, tex, out):
+    """Mirror points among ``lo:hi`` (unit ``normal``, ``view`` toward the eye):
+    ``F(θ) tint L(r)``, ``r = 2(n·v)n − v``, ``cos θ = n·v``, from the sharp
+    texture ``tex``, into rows ``dest`` of ``out``; other points are left alone.
+    Serial and GIL-free: callers run chunks in threads."""
+    values, weight, all_valid, grid, lw, lh, offsets, _, frame_t = tex
+    kind, basis, rule_x, rule_y, _, h, w = grid
+    w0, h0, off0 = lw[0], lh[0], offsets[0]
     for p in range(lo, hi):
+        m = mat_id[p]
+        if mats[m, M_KIND] != MIRROR:
+            continue
+        nx, ny, nz, vx, vy, vz, nov = _facing(normal, view, p)
+        x, y, z = _rotate(frame_t, 2.0 * nov * nx - vx, 2.0 * nov * ny - vy, 2.0 * nov * nz - vz)
+        f, u, v = to_uv(kind, basis, x, y, z)
+        o, s, gx, gy = texel(f, u, v, rule_x, rule_y, h, w, 0, w0, h0, off0)
+        r, g, b = _level(values, weight, all_valid, o, s, gx, gy, 1.0)
         q = dest[p]
-        m = mats[mat_id[p]]
-        kind = int(m[M_KIND])
-        nx, ny, nz = normal[p, 0], normal[p, 1], normal[p, 2]
-        vx, vy, vz = view[p, 0], view[p, 1], view[p, 2]
-        nov = nx * vx + ny * vy + nz * vz
-        if nov < 0.0:
-            nx, ny, nz, nov = -nx, -ny, -nz, -nov
+        out[q, 0] = _mirror_factor(mats, m, 0, nov) * r
+        out[q, 1] = _mirror_factor(mats, m, 1, nov) * g
+        out[q, 2] = _mirror_factor(mats, m, 2, nov) * b
+
+
+@nb.njit(cache=True, nogil=True, fastmath=True)
+def specular(lo, hi, normal, view, mat_id, dest, mats, tex, rough_scale, lut, out):
+    """The split sum's specular term ``L̃(d, ρ) (F0 A + B)`` of its points among
+    ``lo:hi`` into rows ``dest`` of ``out`` (other points are left alone).
+
+    ``L̃`` is the prefiltered chain ``tex`` at ``lod = ρ (2 − ρ) rough_scale``
+    (Filament's schedule), linear between its two levels, ``(A, B)`` the DFG
+    table, and ``d`` the lobe's dominant direction
+    ``normalize(mix(n, r, (1 − α)(√(1 − α) + α)))``, α = ρ² (*Lagarde & de
+    Rousiers 2014, "Moving Frostbite to Physically Based Rendering"*).
+    """
+    values, weight, all_valid, grid, lw, lh, offsets, nlev, frame_t = tex
+    kind, basis, rule_x, rule_y, _, h, w = grid
+    for p in range(lo, hi):
+        m = mat_id[p]
+        if mats[m, M_KIND] != SPLIT_SUM:
+            continue
+        nx, ny, nz, vx, vy, vz, nov = _facing(normal, view, p)
         rx, ry, rz = 2.0 * nov * nx - vx, 2.0 * nov * ny - vy, 2.0 * nov * nz - vz
-        if kind == MIRROR:
-            rgb[0], rgb[1], rgb[2] = lookup(sharp, rx, ry, rz, 0.0)
-            mode = int(m[M_FRESNEL])
-            for c in range(3):
-                if mode == F_NONE:
-                    fr = 1.0
-                elif mode == F_SCHLICK:
-                    f0 = m[M_F0 + c]
-                    fr = f0 + (1.0 - f0) * (1.0 - nov) ** 5
-                elif mode == F_DIELECTRIC:
-                    fr = fresnel_dielectric(nov, m[M_IOR])
-                else:
-                    fr = fresnel_conductor(nov, m[M_ETA + c], m[M_K + c])
-                out[q, c] = fr * m[M_TINT + c] * rgb[c]
-            continue
-        e[0] = e[1] = e[2] = 0.0
-        if kind == DIFFUSE or m[M_METAL] < 1.0:
-            if use_irr:
-                e[0], e[1], e[2] = lookup(irr, nx, ny, nz, 0.0)
-            else:
-                sh_eval(nx, ny, nz, 3, sh_norm, y)
-                for c in range(3):
-                    acc = 0.0
-                    for k in range(9):
-                        acc += y[k] * irr_sh[k, c]
-                    e[c] = max(acc, 0.0)
-        if kind == DIFFUSE:
-            for c in range(3):
-                out[q, c] = m[M_BASE + c] * e[c] / math.pi
-            continue
-        rough = m[M_ROUGH]
+        rough = mats[m, M_ROUGH]
         # dominant direction of the lobe, pulled from r toward n as it widens
         al = rough * rough
         k = (1.0 - al) * (math.sqrt(1.0 - al) + al)
         dx, dy, dz = nx + k * (rx - nx), ny + k * (ry - ny), nz + k * (rz - nz)
         inv = 1.0 / math.sqrt(dx * dx + dy * dy + dz * dz)
-        lod = rough * (2.0 - rough) * rough_scale
-        rgb[0], rgb[1], rgb[2] = lookup(glossy, dx * inv, dy * inv, dz * inv, lod)
-        a, b = _lut(lut, max(nov, 1e-4), rough)
-        metal = m[M_METAL]
+        x, y, z = _rotate(frame_t, dx * inv, dy * inv, dz * inv)
+        lv = min(max(rough * (2.0 - rough) * rough_scale, 0.0), nlev - 1.0)
+        l0 = int(lv)
+        frac = lv - l0
+        f, u, v = to_uv(kind, basis, x, y, z)
+        o, s, gx, gy = texel(f, u, v, rule_x, rule_y, h, w, l0, lw[l0], lh[l0], offsets[l0])
+        r, g, b = _level(values, weight, all_valid, o, s, gx, gy, 1.0 - frac)
+        if frac > 0.0:
+            l1 = min(l0 + 1, nlev - 1)
+            o, s, gx, gy = texel(f, u, v, rule_x, rule_y, h, w, l1, lw[l1], lh[l1], offsets[l1])
+            r1, g1, b1 = _level(values, weight, all_valid, o, s, gx, gy, frac)
+            r, g, b = r + r1, g + g1, b + b1
+        a, bias = _lut(lut, max(nov, 1e-4), rough)
+        q = dest[p]
+        out[q, 0] = r * (mats[m, M_F0] * a + bias)
+        out[q, 1] = g * (mats[m, M_F0 + 1] * a + bias)
+        out[q, 2] = b * (mats[m, M_F0 + 2] * a + bias)
+
+
+@nb.njit(cache=True, nogil=True, fastmath=True)
+def diffuse(lo, hi, normal, view, mat_id, dest, mats, irr_sh, sh_norm, tex, use_irr, out):
+    """The diffuse term ``(1 − m) base E(n)/π`` of diffuse points (``m = 0``,
+    written) and of split-sum points with metallic ``m < 1`` (added) among
+    ``lo:hi``, into rows ``dest`` of ``out``; other points are left alone.
+
+    ``E`` is the irradiance from nine SH coefficients ``irr_sh`` (already
+    convolved with the cosine), or the irradiance texture ``tex`` when
+    ``use_irr``.
+    """
+    values, weight, all_valid, grid, lw, lh, offsets, _, frame_t = tex
+    kind, basis, rule_x, rule_y, _, h, w = grid
+    w0, h0, off0 = lw[0], lh[0], offsets[0]
+    y = np.empty(9)
+    e = np.empty(3)
+    for p in range(lo, hi):
+        m = mat_id[p]
+        kind_m = mats[m, M_KIND]
+        if kind_m == MIRROR or (kind_m == SPLIT_SUM and mats[m, M_METAL] >= 1.0):
+            continue
+        nx, ny, nz, _, _, _, _ = _facing(normal, view, p)
+        if use_irr:
+            qx, qy, qz = _rotate(frame_t, nx, ny, nz)
+            f, u, v = to_uv(kind, basis, qx, qy, qz)
+            o, s, gx, gy = texel(f, u, v, rule_x, rule_y, h, w, 0, w0, h0, off0)
+            e[0], e[1], e[2] = _level(values, weight, all_valid, o, s, gx, gy, 1.0)
+        else:
+            sh_eval(nx, ny, nz, 3, sh_norm, y)
+            for c in range(3):
+                acc = 0.0
+                for k in range(9):
+                    acc += y[k] * irr_sh[k, c]
+                e[c] = max(acc, 0.0)
+        q = dest[p]
+        metal = 0.0 if kind_m == DIFFUSE else mats[m, M_METAL]
         for c in range(3):
-            f0 = m[M_F0 + c]
-            diff = (1.0 - metal) * m[M_BASE + c] * e[c] / math.pi
-            out[q, c] = rgb[c] * (f0 * a + b) + diff
+            d = (1.0 - metal) * mats[m, M_BASE + c] * e[c] / math.pi
+            out[q, c] = d if kind_m == DIFFUSE else out[q, c] + d

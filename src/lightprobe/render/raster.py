@@ -53,7 +53,9 @@ class World:
 @dataclass(frozen=True, eq=False)
 class Fragments:
     """Covered samples of one view: ``samples (P, 3)`` = (row, column, clipped
-    triangle), their objects, and what the fragment stage needs to interpolate."""
+    triangle), their objects, the coverage ``tri (H, W)`` (the clipped triangle
+    of each sample, −1 where nothing is drawn) and what the fragment stage
+    needs to interpolate."""
 
     width: int
     height: int
@@ -61,8 +63,7 @@ class Fragments:
     samples: np.ndarray
     pix: np.ndarray  # (P,) flat pixel index of each sample
     obj: np.ndarray
-    background: np.ndarray  # (Q, 2) rows, columns of uncovered samples
-    bg_pix: np.ndarray
+    tri: np.ndarray
     tri_src: np.ndarray
     corner_bar: np.ndarray
     tri_obj: np.ndarray
@@ -142,7 +143,7 @@ def rasterize(world: World, camera: Camera, width: int, height: int) -> Fragment
     outside = np.einsum("oij,j->oi", world.inv, eye)[:, :3]
     sphere = np.where(world.sphere, np.where(np.sum(outside**2, 1) > 1, 1, 2), 0)
     kr.rasterize(scr, tri_obj, sphere, world.inv, cam, width, height, BAND, tri, b1, b2)
-    samples, pix, bg, bg_pix = kr.compact(tri)
+    samples, pix = kr.compact(tri)
     return Fragments(
         width,
         height,
@@ -150,8 +151,7 @@ def rasterize(world: World, camera: Camera, width: int, height: int) -> Fragment
         samples,
         pix,
         tri_obj[samples[:, 2]],
-        bg,
-        bg_pix,
+        tri,
         src,
         bar,
         tri_obj,

@@ -155,15 +155,13 @@ def draw(
         world = vertex_stage([Placed(o.mesh, o.matrix) for o in objs])
         frag = rasterize(world, camera, width, height)
         _shade(world, frag, objs, [envs[i] for i in keep], camera, shading, reference, seed, image)
-        bg, bg_pix = frag.background, frag.bg_pix
+        tri = frag.tri
     else:
-        rows, cols = np.divmod(np.arange(height * width), width)
-        bg, bg_pix = np.stack([rows, cols], 1), np.arange(height * width)
+        tri = np.full((height, width), -1, np.int32)
     if scene.background is None:
-        cam = camera.ray_table(width / height)
-        scene.lighting.background(bg, cam, width, height, image, bg_pix)
+        scene.lighting.background(tri, camera.ray_table(width / height), image)
     else:
-        image[bg_pix] = np.asarray(scene.background, np.float32)
+        image[tri.ravel() < 0] = np.asarray(scene.background, np.float32)
     return image.reshape(height, width, 3)
 
 

@@ -185,39 +185,29 @@ class Lighting:
         if len(normal) == 0:
             return out
         used = {materials[i] for i in np.flatnonzero(np.bincount(mat_id, minlength=len(materials)))}
-        sharp = self.sharp
-        glossy = self.glossy if any(m.split_sum for m in used) else sharp
-        needs_e = any(m.kind == "diffuse" or (m.split_sum and m.metallic < 1) for m in used)
-        use_irr = needs_e and self.irradiance_method == "exact"
-        irr = self.irradiance_map if use_irr else sharp
-        e_sh = self.irradiance_sh if needs_e and not use_irr else np.zeros((9, 3))
-        threads(
-            kr.shade,
-            len(normal),
+        points = (
             np.ascontiguousarray(normal, np.float32),
             np.ascontiguousarray(view, np.float32),
             np.ascontiguousarray(mat_id, np.int64),
             np.ascontiguousarray(dest, np.int64),
             material_table(materials),
-            sharp,
-            glossy,
-            float(self.glossy_levels - 1),
-            _lut(),
-            e_sh,
-            sh._norms(3),
-            irr,
-            use_irr,
-            out,
         )
+        n = len(normal)
+        if any(m.kind == "mirror" for m in used):
+            threads(kr.mirror, n, *points, self.sharp, out)
+        if any(m.split_sum for m in used):
+            rough_scale = float(self.glossy_levels - 1)
+            threads(kr.specular, n, *points, self.glossy, rough_scale, _lut(), out)
+        if any(m.kind == "diffuse" or (m.split_sum and m.metallic < 1) for m in used):
+            exact = self.irradiance_method == "exact"
+            irr = self.irradiance_map if exact else self.sharp  # the texture is unused with SH
+            e_sh = np.zeros((9, 3)) if exact else self.irradiance_sh
+            threads(kr.diffuse, n, *points, e_sh, sh._norms(3), irr, exact, out)
         return out
 
-    def background(self, samples, cam, width, height, out=None, dest=None) -> np.ndarray:
-        """The skybox: radiance ``(Q, 3)`` along the rays of background samples
-        ``(row, column)``, or written into rows ``dest`` of ``out``."""
-        if out is None:
-            out, dest = np.zeros((len(samples), 3), np.float32), np.arange(len(samples))
-        if len(samples):
-            s = np.ascontiguousarray(samples, np.int64)
-            d = np.ascontiguousarray(dest, np.int64)
-            threads(kr.skybox, len(s), s, d, cam, width, height, self.sharp, out)
+    def background(self, tri: np.ndarray, cam: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """The skybox: the radiance along the ray of every pixel where ``tri (H, W)``
+        is negative (nothing drawn), written into its row of ``out (H·W, 3)``;
+        ``cam`` is the camera's ray table."""
+        kr.skybox(np.ascontiguousarray(tri, np.int32), cam, self.sharp, out)
         return out
