@@ -70,16 +70,26 @@ def clip_near(clip, faces, near):
     return out[:k], bar[:k], src[:k]
 
 
-@nb.njit(cache=True)
-def _sphere_hit(inv, eye, dx, dy, dz):
+@nb.njit(cache=True, inline="always")
+def _affine(mats, o, x, y, z):
+    """The 4×4 matrix ``mats[o]`` applied to the point ``(x, y, z)``."""
+    return (
+        mats[o, 0, 0] * x + mats[o, 0, 1] * y + mats[o, 0, 2] * z + mats[o, 0, 3],
+        mats[o, 1, 0] * x + mats[o, 1, 1] * y + mats[o, 1, 2] * z + mats[o, 1, 3],
+        mats[o, 2, 0] * x + mats[o, 2, 1] * y + mats[o, 2, 2] * z + mats[o, 2, 3],
+    )
+
+
+@nb.njit(cache=True, inline="always")
+def _sphere_hit(obj_inv, o, eye, dx, dy, dz):
     """Ray parameter of the first hit of ``eye + t d`` with the unit sphere seen
-    through the inverse world matrix ``inv`` (0 when it misses)."""
-    ox = inv[0, 0] * eye[0] + inv[0, 1] * eye[1] + inv[0, 2] * eye[2] + inv[0, 3]
-    oy = inv[1, 0] * eye[0] + inv[1, 1] * eye[1] + inv[1, 2] * eye[2] + inv[1, 3]
-    oz = inv[2, 0] * eye[0] + inv[2, 1] * eye[1] + inv[2, 2] * eye[2] + inv[2, 3]
-    qx = inv[0, 0] * dx + inv[0, 1] * dy + inv[0, 2] * dz
-    qy = inv[1, 0] * dx + inv[1, 1] * dy + inv[1, 2] * dz
-    qz = inv[2, 0] * dx + inv[2, 1] * dy + inv[2, 2] * dz
+    through the inverse world matrix ``obj_inv[o]`` (0 when it misses).  Inlined
+    and indexing the matrix in place: a view of it, or a call, per sample would
+    count references to the arrays on every sample."""
+    ox, oy, oz = _affine(obj_inv, o, eye[0], eye[1], eye[2])
+    qx = obj_inv[o, 0, 0] * dx + obj_inv[o, 0, 1] * dy + obj_inv[o, 0, 2] * dz
+    qy = obj_inv[o, 1, 0] * dx + obj_inv[o, 1, 1] * dy + obj_inv[o, 1, 2] * dz
+    qz = obj_inv[o, 2, 0] * dx + obj_inv[o, 2, 1] * dy + obj_inv[o, 2, 2] * dz
     a = qx * qx + qy * qy + qz * qz
     b = ox * qx + oy * qy + oz * qz
     c = ox * ox + oy * oy + oz * oz - 1.0
@@ -106,21 +116,10 @@ def ray(cam, width, height, x, y):
     )
 
 
-@nb.njit(parallel=True, cache=True)
-def rasterize(scr, tri_obj, obj_sphere, obj_inv, cam, width, height, band, tri, b1, b2):
-    """Scan-convert triangles into per-sample triangle ids and barycentrics.
-
-    ``scr (T, 3, 3)`` holds each corner's screen ``x, y`` (pixels, row 0 at the
-    top) and ``1/w``.  Sample ``(i, j)`` sits at the pixel centre
-    ``(i + ½, j + ½)``.  With screen barycentrics ``λ`` the interpolated
-    ``1/w = Σ λ_k / w_k`` is exact for a planar triangle, and is the depth
-    (larger is nearer); the perspective-correct barycentrics are
-    ``β_k = (λ_k / w_k) / Σ λ_j / w_j``.  Triangles of objects flagged in
-    ``obj_sphere`` are a circumscribing shell of the unit sphere: a sample
-    they cover takes the exact ray-sphere hit, or nothing where the ray misses;
-    seen from outside (``obj_sphere == 1``) the shell's back faces (positive
-    area with y down) are skipped, since the hit is always on the near side.
-    """
+@nb.njit(cache=True)
+def bin_triangles(scr, height, band):
+    """Bands of ``band`` rows each triangle's rows touch: the triangles of band
+    ``b`` are ``items[start[b]:start[b + 1]]`` (``scr`` as :func:`scan`)."""
     n_t = scr.shape[0]
     n_b = (height + band - 1) // band
     count = np.zeros(n_b + 1, np.int64)
@@ -140,8 +139,30 @@ def rasterize(scr, tri_obj, obj_sphere, obj_inv, cam, width, height, band, tri, 
         for b in range(lo[t], hi[t] + 1):
             items[fill[b]] = t
             fill[b] += 1
+    return start, items
+
+
+@nb.njit(cache=True, nogil=True)
+def scan(
+    lo, hi, start, items, scr, tri_obj, obj_sphere, obj_inv, cam, width, height, band, tri, b1, b2
+):
+    """Scan-convert the triangles of bands ``lo:hi`` (:func:`bin_triangles`) into
+    per-sample triangle ids and barycentrics; a band owns its rows, so bands
+    can run in parallel threads.
+
+    ``scr (T, 3, 3)`` holds each corner's screen ``x, y`` (pixels, row 0 at the
+    top) and ``1/w``.  Sample ``(i, j)`` sits at the pixel centre
+    ``(i + ½, j + ½)``.  With screen barycentrics ``λ`` the interpolated
+    ``1/w = Σ λ_k / w_k`` is exact for a planar triangle, and is the depth
+    (larger is nearer); the perspective-correct barycentrics are
+    ``β_k = (λ_k / w_k) / Σ λ_j / w_j``.  Triangles of objects flagged in
+    ``obj_sphere`` are a circumscribing shell of the unit sphere: a sample
+    they cover takes the exact ray-sphere hit, or nothing where the ray misses;
+    seen from outside (``obj_sphere == 1``) the shell's back faces (positive
+    area with y down) are skipped, since the hit is always on the near side.
+    """
     eye = cam[0]
-    for b in nb.prange(n_b):
+    for b in range(lo, hi):
         r0 = b * band
         r1 = min(r0 + band, height)
         depth = np.zeros((r1 - r0, width))
@@ -174,7 +195,7 @@ def rasterize(scr, tri_obj, obj_sphere, obj_inv, cam, width, height, band, tri, 
                     iw = l0 * w0 + l1 * w1 + l2 * w2
                     if sphere:
                         dx, dy, dz = ray(cam, width, height, px, py)
-                        th = _sphere_hit(obj_inv[o], eye, dx, dy, dz)
+                        th = _sphere_hit(obj_inv, o, eye, dx, dy, dz)
                         if th <= 0.0:
                             continue
                         iw = 1.0 / th  # the ray's forward component is 1
@@ -186,22 +207,19 @@ def rasterize(scr, tri_obj, obj_sphere, obj_inv, cam, width, height, band, tri, 
                     b2[j, i] = l2 * w2 / iw
 
 
-@nb.njit(parallel=True, cache=True)
+@nb.njit(cache=True)
 def compact(tri):
     """Covered samples ``(row, column, triangle)`` and their flat pixel indices,
-    in row-major order (rows counted, then filled, in parallel)."""
+    in row-major order."""
     h, w = tri.shape
-    covered = np.zeros(h + 1, np.int64)
-    for j in nb.prange(h):
-        n = 0
+    n = 0
+    for j in range(h):
         for i in range(w):
             n += tri[j, i] >= 0
-        covered[j + 1] = n
-    start = np.cumsum(covered)
-    samples = np.empty((start[-1], 3), np.int64)
-    pix = np.empty(start[-1], np.int64)
-    for j in nb.prange(h):
-        a = start[j]
+    samples = np.empty((n, 3), np.int64)
+    pix = np.empty(n, np.int64)
+    a = 0
+    for j in range(h):
         for i in range(w):
             t = tri[j, i]
             if t >= 0:
@@ -211,8 +229,10 @@ def compact(tri):
     return samples, pix
 
 
-@nb.njit(parallel=True, cache=True)
+@nb.njit(cache=True, nogil=True)
 def gbuffer(
+    lo,
+    hi,
     samples,
     tri_src,
     corner_bar,
@@ -236,8 +256,8 @@ def gbuffer(
     out_uv,
     out_t,
 ):
-    """Fragment stage: unit normal and view vector (toward the eye) of each
-    sample and, with ``tbn``, its uv and tangent.  Normals facing away from the
+    """Fragment stage: unit normal and view vector (toward the eye) of samples
+    ``lo:hi`` and, with ``tbn``, their uv and tangent.  Normals facing away from the
     eye are flipped: surfaces are two-sided.
 
     ``samples (P, 3)``: ``(row, column, clipped triangle)``; ``obj_mat`` and
@@ -248,7 +268,7 @@ def gbuffer(
     the lat-long parameterisation and tangent ``M (−p_z, 0, p_x)``.
     """
     eye = cam[0]
-    for s in nb.prange(samples.shape[0]):
+    for s in range(lo, hi):
         j, i, t = samples[s, 0], samples[s, 1], samples[s, 2]
         f = tri_src[t]
         o = tri_obj[t]
@@ -259,25 +279,21 @@ def gbuffer(
         w2 = q0 * corner_bar[t, 0, 2] + q1 * corner_bar[t, 1, 2] + q2 * corner_bar[t, 2, 2]
         v0, v1, v2 = faces[f, 0], faces[f, 1], faces[f, 2]
         if obj_sphere[o]:
-            m = obj_inv[o]
             dx, dy, dz = ray(cam, width, height, i + 0.5, j + 0.5)
-            th = _sphere_hit(m, eye, dx, dy, dz)
+            th = _sphere_hit(obj_inv, o, eye, dx, dy, dz)
             wx, wy, wz = eye[0] + th * dx, eye[1] + th * dy, eye[2] + th * dz
-            px = m[0, 0] * wx + m[0, 1] * wy + m[0, 2] * wz + m[0, 3]
-            py = m[1, 0] * wx + m[1, 1] * wy + m[1, 2] * wz + m[1, 3]
-            pz = m[2, 0] * wx + m[2, 1] * wy + m[2, 2] * wz + m[2, 3]
-            nx = m[0, 0] * px + m[1, 0] * py + m[2, 0] * pz
-            ny = m[0, 1] * px + m[1, 1] * py + m[2, 1] * pz
-            nz = m[0, 2] * px + m[1, 2] * py + m[2, 2] * pz
+            px, py, pz = _affine(obj_inv, o, wx, wy, wz)
+            nx = obj_inv[o, 0, 0] * px + obj_inv[o, 1, 0] * py + obj_inv[o, 2, 0] * pz
+            ny = obj_inv[o, 0, 1] * px + obj_inv[o, 1, 1] * py + obj_inv[o, 2, 1] * pz
+            nz = obj_inv[o, 0, 2] * px + obj_inv[o, 1, 2] * py + obj_inv[o, 2, 2] * pz
             if tbn:
                 rr = math.sqrt(px * px + pz * pz)
                 out_uv[s, 0] = math.atan2(px, -pz) / (2.0 * math.pi) + 0.5
                 cos_t = py / math.sqrt(rr * rr + py * py)
                 out_uv[s, 1] = math.acos(min(max(cos_t, -1.0), 1.0)) / math.pi
                 tx, tz = (-pz / rr, px / rr) if rr > 0.0 else (1.0, 0.0)
-                g = obj_mat[o]
                 for c in range(3):
-                    out_t[s, c] = g[c, 0] * tx + g[c, 2] * tz
+                    out_t[s, c] = obj_mat[o, c, 0] * tx + obj_mat[o, c, 2] * tz
                 out_t[s, 3] = tan[v0, 3]
         else:
             wx = w0 * pos[v0, 0] + w1 * pos[v1, 0] + w2 * pos[v2, 0]
@@ -301,10 +317,11 @@ def gbuffer(
         out_n[s, 0], out_n[s, 1], out_n[s, 2] = nx * inv, ny * inv, nz * inv
 
 
-@nb.njit(parallel=True, cache=True)
-def interpolate(samples, tri_src, corner_bar, b1, b2, faces, values, out):
-    """Gouraud: per-vertex ``values`` interpolated at each sample (perspective-correct)."""
-    for s in nb.prange(samples.shape[0]):
+@nb.njit(cache=True, nogil=True)
+def interpolate(lo, hi, samples, tri_src, corner_bar, b1, b2, faces, values, out):
+    """Gouraud: per-vertex ``values`` interpolated at samples ``lo:hi``
+    (perspective-correct)."""
+    for s in range(lo, hi):
         j, i, t = samples[s, 0], samples[s, 1], samples[s, 2]
         f = tri_src[t]
         q1, q2 = b1[j, i], b2[j, i]

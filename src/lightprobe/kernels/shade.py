@@ -119,16 +119,16 @@ def _facing(normal, view, p):
     return nx, ny, nz, vx, vy, vz, nov
 
 
-@nb.njit(parallel=True, cache=True, fastmath=True)
-def skybox(tri, cam, tex, out):
+@nb.njit(cache=True, nogil=True, fastmath=True)
+def skybox(lo, hi, tri, cam, tex, out):
     """Background: the environment along ``eye → pixel centre`` (the direction
-    of world position − camera) of every pixel ``(j, i)`` with ``tri[j, i] < 0``
-    (nothing drawn), into row ``j W + i`` of ``out``; rows in parallel."""
+    of world position − camera) of every pixel ``(j, i)`` of rows ``lo:hi``
+    with ``tri[j, i] < 0`` (nothing drawn), into row ``j W + i`` of ``out``."""
     values, weight, all_valid, grid, lw, lh, offsets, _, frame_t = tex
     kind, basis, rule_x, rule_y, _, h, w = grid
     w0, h0, off0 = lw[0], lh[0], offsets[0]
     height, width = tri.shape
-    for j in nb.prange(height):
+    for j in range(lo, hi):
         for i in range(width):
             if tri[j, i] >= 0:
                 continue
@@ -212,7 +212,7 @@ def mirror(lo, hi, normal, view, mat_id, dest, mats, tex, out):
     """Mirror points among ``lo:hi`` (unit ``normal``, ``view`` toward the eye):
     ``F(θ) tint L(r)``, ``r = 2(n·v)n − v``, ``cos θ = n·v``, from the sharp
     texture ``tex``, into rows ``dest`` of ``out``; other points are left alone.
-    Serial and GIL-free: callers run chunks in threads."""
+    Serial and GIL-free, as all these kernels: callers run chunks in threads."""
     values, weight, all_valid, grid, lw, lh, offsets, _, frame_t = tex
     kind, basis, rule_x, rule_y, _, h, w = grid
     w0, h0, off0 = lw[0], lh[0], offsets[0]

@@ -6,7 +6,7 @@ under non-uniform scale), tangents ``M t``; then clip space
 ``P V M p`` with the camera's view and projection matrices.  Triangles are
 clipped against the near plane ``w = near``, mapped to the screen
 (``x = (x_c/w + 1) W/2``, ``y = (1 − y_c/w) H/2``) and scan-converted at
-pixel centres with a 1/w depth buffer (:func:`lightprobe.kernels.raster.rasterize`).
+pixel centres with a 1/w depth buffer (:func:`lightprobe.kernels.raster.scan`).
 """
 
 from __future__ import annotations
@@ -19,8 +19,9 @@ from ..errors import LightprobeError
 from ..kernels import raster as kr
 from .camera import Camera
 from .mesh import Mesh
+from .parallel import threads
 
-#: Rows per band of the binned rasterizer (each band is one parallel task).
+#: Rows per band of the binned rasterizer (bands are scanned in parallel).
 BAND = 16
 #: Near clipping distance along the view axis.
 NEAR = 1e-3
@@ -142,7 +143,9 @@ def rasterize(world: World, camera: Camera, width: int, height: int) -> Fragment
     eye = np.append(camera.eye, 1.0)
     outside = np.einsum("oij,j->oi", world.inv, eye)[:, :3]
     sphere = np.where(world.sphere, np.where(np.sum(outside**2, 1) > 1, 1, 2), 0)
-    kr.rasterize(scr, tri_obj, sphere, world.inv, cam, width, height, BAND, tri, b1, b2)
+    start, items = kr.bin_triangles(scr, height, BAND)
+    args = (start, items, scr, tri_obj, sphere, world.inv, cam, width, height, BAND, tri, b1, b2)
+    threads(kr.scan, len(start) - 1, *args, grain=1)
     samples, pix = kr.compact(tri)
     return Fragments(
         width,
@@ -168,7 +171,9 @@ def fragment_stage(world: World, frag: Fragments, tbn: bool = False):
     q = p if tbn else 0
     out_uv, out_t = np.empty((q, 2), np.float32), np.empty((q, 4), np.float32)
     if p:
-        kr.gbuffer(
+        threads(
+            kr.gbuffer,
+            p,
             frag.samples,
             frag.tri_src,
             frag.corner_bar,
@@ -199,7 +204,9 @@ def interpolate(world: World, frag: Fragments, values: np.ndarray) -> np.ndarray
     """Per-vertex ``values (V, C)`` interpolated at every covered sample (Gouraud)."""
     out = np.empty((len(frag.samples), values.shape[1]))
     if len(frag.samples):
-        kr.interpolate(
+        threads(
+            kr.interpolate,
+            len(frag.samples),
             frag.samples,
             frag.tri_src,
             frag.corner_bar,

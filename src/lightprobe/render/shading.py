@@ -19,10 +19,8 @@ each once and only when a material needs it:
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
 from functools import cached_property, lru_cache
 
-import numba as nb
 import numpy as np
 
 from .. import resample as rs
@@ -36,6 +34,7 @@ from ..lighting.irradiance import irradiance
 from ..lighting.prefilter import prefilter
 from ..projections import get_projection
 from .materials import Material, material_table
+from .parallel import threads
 
 
 def texture(faces: np.ndarray, proj, frame: np.ndarray) -> tuple:
@@ -67,17 +66,6 @@ def chain_texture(levels: list[EnvMap]) -> tuple:
     lw, lh, offsets = rs.level_tables(shape)
     grid = rs.grid(cube, shape)
     return (values, lay.weight, lay.all_valid, grid, lw, lh, offsets, len(levels), np.eye(3))
-
-
-def threads(kernel, n: int, *args) -> None:
-    """Run ``kernel(lo, hi, *args)`` over ``[0, n)`` in one chunk per numba thread."""
-    k = max(1, min(nb.get_num_threads(), n // 256))
-    cuts = np.linspace(0, n, k + 1).astype(int)
-    if k == 1:
-        kernel(0, n, *args)
-        return
-    with ThreadPoolExecutor(k) as pool:
-        list(pool.map(lambda i: kernel(cuts[i], cuts[i + 1], *args), range(k)))
 
 
 @lru_cache(maxsize=4)
@@ -209,5 +197,6 @@ class Lighting:
         """The skybox: the radiance along the ray of every pixel where ``tri (H, W)``
         is negative (nothing drawn), written into its row of ``out (H·W, 3)``;
         ``cam`` is the camera's ray table."""
-        kr.skybox(np.ascontiguousarray(tri, np.int32), cam, self.sharp, out)
+        tri = np.ascontiguousarray(tri, np.int32)
+        threads(kr.skybox, len(tri), tri, cam, self.sharp, out, grain=8)
         return out

@@ -1,0 +1,39 @@
+"""Serial GIL-free kernels run over chunks of an index range in threads.
+
+The renderer's per-frame kernels are serial numba functions of a range
+``lo:hi`` (``nogil``), run here in a pool of ``numba.get_num_threads()``
+threads rather than as ``prange`` loops: with numba's default OpenMP layer a
+parallel region waits at its end for every thread, spinning, and on a shared
+machine a thread the OS has preempted holds the region for a whole time
+slice (a 1 ms compaction took 25-35 ms at load 3 on two cores).  Here the
+range is cut into several chunks per thread, taken as threads free up, so a
+preempted thread's share goes to the others, and idle threads sleep.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from functools import lru_cache
+
+import numba as nb
+import numpy as np
+
+#: Chunks per thread (how finely the work is balanced).
+CHUNKS_PER_THREAD = 4
+
+
+@lru_cache(maxsize=4)
+def _pool(workers: int) -> ThreadPoolExecutor:
+    return ThreadPoolExecutor(workers, thread_name_prefix="lightprobe-render")
+
+
+def threads(kernel, n: int, *args, grain: int = 256) -> None:
+    """Run ``kernel(lo, hi, *args)`` over ``[0, n)`` in chunks of at least
+    ``grain`` indices, in the threads of a pool (inline when one chunk)."""
+    k = nb.get_num_threads()
+    chunks = max(1, min(k * CHUNKS_PER_THREAD, n // max(grain, 1)))
+    if k == 1 or chunks == 1:
+        kernel(0, n, *args)
+        return
+    cuts = np.linspace(0, n, chunks + 1).astype(np.int64)
+    list(_pool(k).map(lambda c: kernel(cuts[c], cuts[c + 1], *args), range(chunks)))
