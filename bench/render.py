@@ -5,7 +5,8 @@
 
 Everything is measured in one run, on the built-in sky (2048 x 1024):
 
-1. 1024² skybox + mirror sphere (target <= 150 ms warm on 2 cores);
+1. 1024² skybox + mirror sphere (target <= 150 ms warm on 2 cores), and its
+   frame by stage (rasterization, fragment stage, shading, skybox);
 2. 1024² of a 100 000-triangle torus in ``glossy:0.3`` (target <= 0.5 s), the
    ``Lighting`` (prefiltered chain) built once beforehand and timed apart;
 3. ``lightprobe demo`` as a whole process (target <= 10 s, numba cache warm);
@@ -41,6 +42,7 @@ from lightprobe.generate import sky  # noqa: E402
 from lightprobe.render.camera import Camera  # noqa: E402
 from lightprobe.render.materials import parse_material  # noqa: E402
 from lightprobe.render.mesh import builtin, torus  # noqa: E402
+from lightprobe.render.raster import Placed, fragment_stage, rasterize, vertex_stage  # noqa: E402
 from lightprobe.render.renderer import Instance, Scene, render  # noqa: E402
 from lightprobe.render.shading import Lighting  # noqa: E402
 
@@ -51,6 +53,27 @@ def _timed(fn):
     t = time.perf_counter()
     out = fn()
     return time.perf_counter() - t, out
+
+
+def stages(scene: Scene, width: int, height: int, repeats: int) -> dict[str, float]:
+    """Median seconds of each stage of ``render(scene)`` (one object, at 1 spp)."""
+    obj = scene.objects[0]
+    world = vertex_stage([Placed(obj.mesh, obj.matrix)])
+    frag = rasterize(world, scene.camera, width, height)
+    normal, view, _, _ = fragment_stage(world, frag)
+    image = np.empty((height * width, 3), np.float32)
+    cam = scene.camera.ray_table(width / height)
+    steps = {
+        "rasterization (coverage, compaction)": lambda: rasterize(
+            world, scene.camera, width, height
+        ),
+        "fragment stage (normals, views)": lambda: fragment_stage(world, frag),
+        "shading": lambda: scene.lighting.shade(
+            normal, view, frag.obj, [obj.material], image, frag.pix
+        ),
+        "skybox": lambda: scene.lighting.background(frag.tri, cam, image),
+    }
+    return {k: statistics.median(_timed(f)[0] for _ in range(repeats)) for k, f in steps.items()}
 
 
 def main() -> int:
@@ -92,6 +115,9 @@ def main() -> int:
         f"| prefiltered chain for the glossy case (once per environment) | "
         f"{prefilter_s:.2f} s | | |"
     )
+    print("\n| 1024² mirror frame, stage | median |\n|---|---|")
+    for name, t in stages(mirror, 1024, 1024, args.repeats).items():
+        print(f"| {name} | {t * 1e3:.1f} ms |")
     if not args.no_demo:
         cmd = [sys.executable, "-m", "lightprobe.cli", "demo", "--out"]
         demo = []

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import pytest
 
@@ -12,6 +13,7 @@ from lightprobe.render.camera import Camera, orbit, turntable
 from lightprobe.render.materials import Material, parse_material
 from lightprobe.render.mesh import builtin, plane
 from lightprobe.render.normalmap import NormalMap, get_normal_map
+from lightprobe.render.parallel import threads
 from lightprobe.render.raster import transform_matrix
 from lightprobe.render.renderer import Instance, Scene, render
 from lightprobe.render.shading import Lighting
@@ -178,6 +180,36 @@ def test_supersampling_box_filter_gives_coverage():
     assert 0 < img[h // 2, int(w / 2 + radius)].max() < 1  # a partly covered rim pixel
     with pytest.raises(LightprobeError, match="square number"):
         render(Scene([Instance(builtin("sphere"))], _uniform()), 8, 8, spp=3)
+
+
+@pytest.mark.parametrize("n, grain", [(0, 1), (1, 1), (7, 1), (1000, 3), (100_000, 256)])
+def test_threads_run_every_index_once(n, grain):
+    hits = np.zeros(n, np.int64)
+
+    def kernel(lo, hi, out):
+        out[lo:hi] += 1
+
+    threads(kernel, n, hits, grain=grain)
+    assert np.all(hits == 1)
+
+
+def test_the_image_does_not_depend_on_the_threads(analytic_env):
+    """Bands, rows and points in chunks on several threads: the same image as one."""
+    objects = [
+        Instance(builtin("sphere"), Material("mirror")),
+        Instance(builtin("torus"), parse_material("glossy:0.3"), transform_matrix((0, -1, 0))),
+        Instance(plane(4), parse_material("diffuse"), transform_matrix((0, -1.5, 0))),
+    ]
+    scene = Scene(objects, Lighting(analytic_env, glossy_size=32), Camera(eye=(0.5, 1.0, 4.0)))
+    old = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = render(scene, 96, 72)
+        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+        many = render(scene, 96, 72)
+    finally:
+        numba.set_num_threads(old)
+    np.testing.assert_array_equal(one, many)
 
 
 def test_vertex_and_pixel_shading():
