@@ -90,8 +90,10 @@ class Lighting:
     samples : int
         Prefilter samples per texel at level 1 (``fis``).
     prefilter_method : str
-        :func:`~lightprobe.lighting.prefilter.prefilter`'s method; ``fis`` is
-        the fast one (a 2k map's chain in well under a second warm).
+        :func:`~lightprobe.lighting.prefilter.prefilter`'s method.  ``fis`` is
+        the faster one for this chain, about half of ``direct``'s time (its
+        level 1, roughness 0.09, would need ``direct``'s finest source
+        texels); ``direct`` is the accurate one (see ``bench/README.md``).
     irradiance_method : {'sh', 'exact'}
         Diffuse light from 3-band SH or the brute-force irradiance cube.
     """
