@@ -134,30 +134,39 @@ def apply_plan(values, weight, starts, base, stride, fx, fy, out, all_valid=Fals
 _FAST = {"reassoc", "contract", "nsz", "arcp"}
 
 
-@nb.njit(parallel=True, cache=True, fastmath=_FAST)
+@nb.njit(cache=True, fastmath=_FAST)
 def source_stats(data, area, colw, width, c_n):
-    """Per source row of ``width`` texels and channel: ``Σ Ω L``, ``Σ Ω |L|``,
-    ``Σ c L`` and ``max L``, as ``(rows, 4, C)`` float64 (summed within a row
-    in float32 for RGB: relative error ~1e-6, far inside the 1e-4 budget).
+    """Per source row of ``width`` texels and channel: ``Σ Ω L``, ``Σ Ω |L|``
+    and ``Σ c L`` as ``(rows, 3, C)`` float64 (summed within a row in float32
+    for RGB: relative error ~1e-6, far inside the 1e-4 budget), and ``max L``
+    as ``(rows, C)`` float32.
 
     ``data`` is the flat ``(N * C,)`` pixels, ``area (A, 1 or width)`` the
     texels' solid angles ``Ω`` (row ``r`` in ``area[r % A]``, one value for
     the whole row when it has one column) and ``colw`` what the operator
     delivers of each texel, ``c_j = Σ_i Ω_i W_ij``.  The maximum includes
     texels of zero solid angle (outside a disc): a spike found there has
-    ``c = 0`` and changes nothing.
+    ``c = 0`` and changes nothing.  It is taken over the values' bits as
+    int32, which order like the floats from 0 up: it is exact where the
+    maximum is ``>= 0`` (the only case a positive threshold cares about), some
+    negative value where every ``L`` is, and it vectorises where a float
+    maximum does not.  The loop is serial: as a ``prange`` it does not
+    vectorise either, and one thread then runs at the memory's speed
+    (2k lat-long: 1.3 ms, against 2.3 ms on 2 threads and 11 ms before).
     """
     rows = data.size // (width * c_n)
-    out = np.empty((rows, 4, c_n))
-    for r in nb.prange(rows):
+    bits = data.view(np.int32)
+    sums = np.empty((rows, 3, c_n))
+    top = np.empty((rows, c_n), np.int32)
+    for r in range(rows):
         ar = area[r % area.shape[0]]
         step = 1 if ar.size > 1 else 0
         if c_n == 3:  # scalar float32 sums within a row: they vectorise (2x)
-            _row_stats3(data, ar, step, colw, r * width, width, out[r])
+            _row_stats3(data, bits, ar, step, colw, r * width, width, sums[r], top[r])
             continue
-        acc = np.zeros((4, c_n))
+        acc = np.zeros((3, c_n))
         for c in range(c_n):
-            acc[3, c] = data[r * width * c_n + c]
+            top[r, c] = bits[r * width * c_n + c]
         for x in range(width):
             k = r * width + x
             a, g = ar[x * step], colw[k]
@@ -166,17 +175,17 @@ def source_stats(data, area, colw, width, c_n):
                 acc[0, c] += a * v
                 acc[1, c] += a * abs(v)
                 acc[2, c] += g * v
-                acc[3, c] = max(acc[3, c], v)
-        out[r] = acc
-    return out
+                top[r, c] = max(top[r, c], bits[k * c_n + c])
+        sums[r] = acc
+    return sums, top.view(np.float32)
 
 
 @nb.njit(cache=True, fastmath=_FAST, inline="always")
-def _row_stats3(data, ar, step, colw, k0, width, out):
+def _row_stats3(data, bits, ar, step, colw, k0, width, sums, top):
     """:func:`source_stats` of one row of RGB texels ``k0 .. k0 + width``, of
-    solid angles ``ar[x * step]``."""
+    solid angles ``ar[x * step]``; ``bits`` is ``data`` seen as int32."""
     s0 = s1 = s2 = b0 = b1 = b2 = g0 = g1 = g2 = np.float32(0.0)
-    m0, m1, m2 = data[3 * k0], data[3 * k0 + 1], data[3 * k0 + 2]
+    m0, m1, m2 = bits[3 * k0], bits[3 * k0 + 1], bits[3 * k0 + 2]
     for x in range(width):
         k = k0 + x
         a, g = ar[x * step], colw[k]
@@ -190,11 +199,13 @@ def _row_stats3(data, ar, step, colw, k0, width, out):
         g0 += g * v0
         g1 += g * v1
         g2 += g * v2
-        m0, m1, m2 = max(m0, v0), max(m1, v1), max(m2, v2)
-    out[0, 0], out[0, 1], out[0, 2] = s0, s1, s2
-    out[1, 0], out[1, 1], out[1, 2] = b0, b1, b2
-    out[2, 0], out[2, 1], out[2, 2] = g0, g1, g2
-    out[3, 0], out[3, 1], out[3, 2] = m0, m1, m2
+        m0 = max(m0, bits[3 * k])
+        m1 = max(m1, bits[3 * k + 1])
+        m2 = max(m2, bits[3 * k + 2])
+    sums[0, 0], sums[0, 1], sums[0, 2] = s0, s1, s2
+    sums[1, 0], sums[1, 1], sums[1, 2] = b0, b1, b2
+    sums[2, 0], sums[2, 1], sums[2, 2] = g0, g1, g2
+    top[0], top[1], top[2] = m0, m1, m2
 
 
 @nb.njit(cache=True)
