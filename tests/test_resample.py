@@ -18,6 +18,7 @@ import pytest
 
 from lightprobe.envmap import EnvMap
 from lightprobe.errors import LightprobeError
+from lightprobe.kernels.resample import source_stats
 from lightprobe.projections import Angular, Cube, LatLong, Octahedral, Paraboloid, Sphere
 from lightprobe.resample import resample
 
@@ -433,6 +434,34 @@ def test_sun_energy_stays_in_the_sun(src, n, dst):
     e_in = np.sum(env.solid_angles() * env.faces[..., 0] * cap_in)
     e_out = np.sum(out.solid_angles() * out.faces[..., 0] * ~far)
     assert abs(e_out / e_in - 1) <= 1e-3
+
+
+@pytest.mark.parametrize("c_n", [3, 2])
+def test_source_stats_row_maxima_and_sums(c_n):
+    """The row maxima (taken over the floats' bits) are exact wherever a row's
+    maximum is >= 0, negative where every value is, and the sums are numpy's."""
+    rng = np.random.default_rng(3)
+    data = rng.normal(size=(5, 7, c_n)).astype(np.float32)
+    data[1] = -np.abs(data[1]) - 0.5  # a row of negative values only
+    data[2] = 0.0
+    data[2, 3, -1] = -0.0
+    data[3, 4] = 1e30  # a spike
+    area = rng.random((5, 1)).astype(np.float32)
+    colw = rng.random(5 * 7).astype(np.float32)
+    sums, top = source_stats(data.ravel(), area, colw, 7, c_n)
+    rows_max = data.max(axis=1)
+    nonneg = rows_max >= 0
+    np.testing.assert_array_equal(top[nonneg], rows_max[nonneg])
+    assert np.all(top[~nonneg] < 0)
+    want = np.stack(
+        [
+            np.sum(area[:, :, None] * data, axis=1),
+            np.sum(area[:, :, None] * np.abs(data), axis=1),
+            np.sum(colw.reshape(5, 7, 1) * data, axis=1),
+        ],
+        axis=1,
+    )
+    np.testing.assert_allclose(sums, want, rtol=1e-5, atol=1e-5)
 
 
 def test_signed_zero_mean_map_is_not_rescaled():
