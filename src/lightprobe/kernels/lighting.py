@@ -5,7 +5,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from .plan import texel_direction
+from .plan import level_texel, texel_direction
 from .projections import CUBE, to_uv
 
 
@@ -102,21 +102,6 @@ def dfg_table(nov, roughness, u1, u2, correlated, out):
             out[j, i, 1] = sb / n_s
 
 
-@nb.njit(cache=True, inline="always")
-def _level_tap(lw, lh, offsets, f, px, py, lev):
-    """Bilinear tap ``(base, pitch, fx, fy)`` at level-0 texel coordinates ``(px, py)``
-    of face ``f``, read at level ``lev`` of a padded pyramid (the index
-    arithmetic of :func:`lightprobe.kernels.plan.tap`)."""
-    scale = 1.0 / (1 << lev)
-    gx = (px + 0.5) * scale + 0.5
-    gy = (py + 0.5) * scale + 0.5
-    ix = min(max(np.floor(gx), 0.0), float(lw[lev]))
-    iy = min(max(np.floor(gy), 0.0), float(lh[lev]))
-    pitch = lw[lev] + 2
-    b = offsets[lev] + (f * (lh[lev] + 2) + int(iy)) * pitch + int(ix)
-    return b, pitch, min(max(gx - ix, 0.0), 1.0), min(max(gy - iy, 0.0), 1.0)
-
-
 @nb.njit(parallel=True, cache=True, fastmath=True)
 def fis_filter(
     values, basis, n0, lw, lh, offsets, dst, cos_t, sin_t, cos_p, sin_p, weight, lev, frac, out
@@ -155,7 +140,8 @@ def fis_filter(
                 w = weight[k] - w1 if step == 0 else w1
                 if w == 0.0:
                     continue
-                b, p, fx, fy = _level_tap(lw, lh, offsets, f, px, py, lev[k] + step)
+                lv = lev[k] + step
+                b, p, fx, fy = level_texel(f, px, py, lv, lw[lv], lh[lv], offsets[lv])
                 w00, w10 = w * (1.0 - fx) * (1.0 - fy), w * fx * (1.0 - fy)
                 w01, w11 = w * (1.0 - fx) * fy, w * fx * fy
                 for c in range(c_n):

@@ -64,26 +64,34 @@ def inside_uv(kind, u, v):
     return u, v
 
 
-@nb.njit(cache=True)
-def tap(kind, basis, rx, ry, h, w, lw, lh, offsets, x, y, z, lev):
-    """Bilinear tap ``(base, stride, fx, fy)`` of direction ``(x, y, z)`` at level ``lev``.
+@nb.njit(cache=True, inline="always")
+def level_texel(f, px, py, lev, lev_w, lev_h, lev_offset):
+    """Bilinear tap ``(base, pitch, fx, fy)`` of face ``f`` at level-0 texel
+    coordinates ``(px, py)``, read at level ``lev`` of a padded pyramid whose
+    width, height and offset there are ``lev_w, lev_h, lev_offset``.
 
     Level ``l`` texel ``i`` covers level-0 texels ``[i 2^l, (i + 1) 2^l)``, so
     its centre is at level-0 index ``(i + 0.5) 2^l - 0.5``; every level has a
-    one-texel pad, hence the ``+ 1``.
+    one-texel pad, hence the ``+ 1``.  Scalars only (no array references are
+    counted in a caller's loop).
     """
+    scale = 1.0 / (1 << lev)
+    gx = (px + 0.5) * scale + 0.5
+    gy = (py + 0.5) * scale + 0.5
+    ix = min(max(math.floor(gx), 0.0), float(lev_w))
+    iy = min(max(math.floor(gy), 0.0), float(lev_h))
+    pitch = lev_w + 2
+    base = lev_offset + (f * (lev_h + 2) + int(iy)) * pitch + int(ix)
+    return base, pitch, min(max(gx - ix, 0.0), 1.0), min(max(gy - iy, 0.0), 1.0)
+
+
+@nb.njit(cache=True)
+def tap(kind, basis, rx, ry, h, w, lw, lh, offsets, x, y, z, lev):
+    """Bilinear tap ``(base, stride, fx, fy)`` of direction ``(x, y, z)`` at level
+    ``lev`` (:func:`level_texel`)."""
     f, u, v = to_uv(kind, basis, x, y, z)
     px, py = to_index(u, w, rx), to_index(v, h, ry)
-    scale = 2.0**lev
-    gx = (px + 0.5) / scale + 0.5
-    gy = (py + 0.5) / scale + 0.5
-    ix = min(max(math.floor(gx), 0.0), float(lw[lev]))
-    iy = min(max(math.floor(gy), 0.0), float(lh[lev]))
-    fx = min(max(gx - ix, 0.0), 1.0)
-    fy = min(max(gy - iy, 0.0), 1.0)
-    pitch = lw[lev] + 2
-    base = offsets[lev] + (f * (lh[lev] + 2) + int(iy)) * pitch + int(ix)
-    return base, pitch, fx, fy
+    return level_texel(f, px, py, lev, lw[lev], lh[lev], offsets[lev])
 
 
 @nb.njit(cache=True, inline="always")

@@ -12,9 +12,9 @@ references to arrays, and an array taken out of a tuple, or handed to a
 function that is not inlined, inside the point loop costs atomic increments
 and decrements on every point (with two threads contending for them they
 were most of the lookup's time).  So the loops call ``to_uv`` (which counts
-nothing) and address the level with :func:`texel`, the arithmetic of
-:func:`lightprobe.kernels.plan.tap` on scalars (``tap`` takes the level
-tables as arrays and counts four references per call).
+nothing) and address the level with :func:`~lightprobe.kernels.plan.level_texel`,
+the scalar arithmetic inside :func:`~lightprobe.kernels.plan.tap` (``tap``
+takes the level tables as arrays and counts four references per call).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import numba as nb
 import numpy as np
 
 from .lighting import sh_eval
-from .plan import to_index
+from .plan import level_texel, to_index
 from .projections import to_uv
 from .raster import ray
 from .resample import bilinear
@@ -56,22 +56,6 @@ def _rotate(m, x, y, z):
         m[1, 0] * x + m[1, 1] * y + m[1, 2] * z,
         m[2, 0] * x + m[2, 1] * y + m[2, 2] * z,
     )
-
-
-@nb.njit(cache=True, inline="always")
-def texel(f, u, v, rule_x, rule_y, h, w, lev, lev_w, lev_h, lev_offset):
-    """``tap``'s bilinear tap ``(base, pitch, fx, fy)`` of ``(face, u, v)`` at level
-    ``lev``, whose width, height and offset in the pyramid are ``lev_w, lev_h,
-    lev_offset``: level ``l`` texel ``i`` covers level-0 texels ``[i 2^l,
-    (i + 1) 2^l)`` and every level has a one-texel pad."""
-    scale = float(1 << lev)
-    gx = (to_index(u, w, rule_x) + 0.5) / scale + 0.5
-    gy = (to_index(v, h, rule_y) + 0.5) / scale + 0.5
-    ix = min(max(math.floor(gx), 0.0), float(lev_w))
-    iy = min(max(math.floor(gy), 0.0), float(lev_h))
-    pitch = lev_w + 2
-    base = lev_offset + (f * (lev_h + 2) + int(iy)) * pitch + int(ix)
-    return base, pitch, min(max(gx - ix, 0.0), 1.0), min(max(gy - iy, 0.0), 1.0)
 
 
 @nb.njit(cache=True, inline="always")
@@ -136,7 +120,8 @@ def skybox(lo, hi, tri, cam, tex, out):
             inv = 1.0 / math.sqrt(dx * dx + dy * dy + dz * dz)
             qx, qy, qz = _rotate(frame_t, dx * inv, dy * inv, dz * inv)
             f, u, v = to_uv(kind, basis, qx, qy, qz)
-            o, s, gx, gy = texel(f, u, v, rule_x, rule_y, h, w, 0, w0, h0, off0)
+            px, py = to_index(u, w, rule_x), to_index(v, h, rule_y)
+            o, s, gx, gy = level_texel(f, px, py, 0, w0, h0, off0)
             q = j * width + i
             out[q, 0], out[q, 1], out[q, 2] = _level(values, weight, all_valid, o, s, gx, gy, 1.0)
 
@@ -223,7 +208,8 @@ def mirror(lo, hi, normal, view, mat_id, dest, mats, tex, out):
         nx, ny, nz, vx, vy, vz, nov = _facing(normal, view, p)
         x, y, z = _rotate(frame_t, 2.0 * nov * nx - vx, 2.0 * nov * ny - vy, 2.0 * nov * nz - vz)
         f, u, v = to_uv(kind, basis, x, y, z)
-        o, s, gx, gy = texel(f, u, v, rule_x, rule_y, h, w, 0, w0, h0, off0)
+        px, py = to_index(u, w, rule_x), to_index(v, h, rule_y)
+        o, s, gx, gy = level_texel(f, px, py, 0, w0, h0, off0)
         r, g, b = _level(values, weight, all_valid, o, s, gx, gy, 1.0)
         q = dest[p]
         out[q, 0] = _mirror_factor(mats, m, 0, nov) * r
@@ -261,11 +247,12 @@ def specular(lo, hi, normal, view, mat_id, dest, mats, tex, rough_scale, lut, ou
         l0 = int(lv)
         frac = lv - l0
         f, u, v = to_uv(kind, basis, x, y, z)
-        o, s, gx, gy = texel(f, u, v, rule_x, rule_y, h, w, l0, lw[l0], lh[l0], offsets[l0])
+        px, py = to_index(u, w, rule_x), to_index(v, h, rule_y)
+        o, s, gx, gy = level_texel(f, px, py, l0, lw[l0], lh[l0], offsets[l0])
         r, g, b = _level(values, weight, all_valid, o, s, gx, gy, 1.0 - frac)
         if frac > 0.0:
             l1 = min(l0 + 1, nlev - 1)
-            o, s, gx, gy = texel(f, u, v, rule_x, rule_y, h, w, l1, lw[l1], lh[l1], offsets[l1])
+            o, s, gx, gy = level_texel(f, px, py, l1, lw[l1], lh[l1], offsets[l1])
             r1, g1, b1 = _level(values, weight, all_valid, o, s, gx, gy, frac)
             r, g, b = r + r1, g + g1, b + b1
         a, bias = _lut(lut, max(nov, 1e-4), rough)
@@ -299,7 +286,8 @@ def diffuse(lo, hi, normal, view, mat_id, dest, mats, irr_sh, sh_norm, tex, use_
         if use_irr:
             qx, qy, qz = _rotate(frame_t, nx, ny, nz)
             f, u, v = to_uv(kind, basis, qx, qy, qz)
-            o, s, gx, gy = texel(f, u, v, rule_x, rule_y, h, w, 0, w0, h0, off0)
+            px, py = to_index(u, w, rule_x), to_index(v, h, rule_y)
+            o, s, gx, gy = level_texel(f, px, py, 0, w0, h0, off0)
             e[0], e[1], e[2] = _level(values, weight, all_valid, o, s, gx, gy, 1.0)
         else:
             sh_eval(nx, ny, nz, 3, sh_norm, y)
