@@ -21,8 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-#: Plans with fewer output texels than this are not written to disk.
-MIN_TEXELS = 1 << 18
+#: Plans with fewer output texels than this are not written to disk (a 128² disc
+#: or a 64² cube is; building one takes 0.1–0.5 s, reading it back milliseconds).
+MIN_TEXELS = 1 << 14
 _FORMAT = 3
 
 
