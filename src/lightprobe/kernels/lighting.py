@@ -312,6 +312,17 @@ _GH_W = np.array(
 )
 
 
+@nb.njit(cache=True, fastmath=True, inline="always")
+def _coarse_weight(c, spread, tab, lap, half, scale, top, zero):
+    """A coarse texel's weight ``max(K + s ∇²K, 0)`` at ``n·d = c``, both read
+    from their tables by linear interpolation in ``sin(θ/2)``."""
+    g = min(np.sqrt(max(half - half * c, zero)) * scale, top)
+    q = np.int32(g)
+    f = g - np.float32(q)
+    w = tab[q] + f * (tab[q + 1] - tab[q]) + spread * (lap[q] + f * (lap[q + 1] - lap[q]))
+    return max(w, zero)
+
+
 @nb.njit(parallel=True, cache=True, fastmath=True)
 def lobe_sum(
     normals,
@@ -383,15 +394,7 @@ def lobe_sum(
             k_n = 0
             for j in range(m_n):
                 c = nx * cx[j] + ny * cy[j] + nz * cz[j]
-                g = min(np.sqrt(max(half - half * c, zero)) * scale, top)
-                q = np.int32(g)
-                f = g - np.float32(q)
-                w = (
-                    tab[q]
-                    + f * (tab[q + 1] - tab[q])
-                    + cs[j] * (lap[q] + f * (lap[q + 1] - lap[q]))
-                )
-                w = max(w, zero)
+                w = _coarse_weight(c, cs[j], tab, lap, half, scale, top, zero)
                 ae += w * ce[j]
                 w *= np.float32(c <= cut)
                 a0 += w * c0[j]
@@ -424,15 +427,7 @@ def lobe_sum(
                 j = near[r]
                 c = nx * cx[j] + ny * cy[j] + nz * cz[j]
                 if c <= cut:  # counted as itself in the far pass: take it back
-                    g = min(np.sqrt(max(half - half * c, zero)) * scale, top)
-                    q = np.int32(g)
-                    f = g - np.float32(q)
-                    w = (
-                        tab[q]
-                        + f * (tab[q + 1] - tab[q])
-                        + cs[j] * (lap[q] + f * (lap[q + 1] - lap[q]))
-                    )
-                    w = max(w, zero)
+                    w = _coarse_weight(c, cs[j], tab, lap, half, scale, top, zero)
                     a0 -= w * c0[j]
                     a1 -= w * c1[j]
                     a2 -= w * c2[j]

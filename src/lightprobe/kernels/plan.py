@@ -95,7 +95,8 @@ def tap(kind, basis, rx, ry, h, w, lw, lh, offsets, x, y, z, lev):
 
 
 @nb.njit(cache=True, inline="always")
-def _rotate(m, x, y, z):
+def rotate(m, x, y, z):
+    """``m (3, 3)`` times ``(x, y, z)``."""
     return (
         m[0, 0] * x + m[0, 1] * y + m[0, 2] * z,
         m[1, 0] * x + m[1, 1] * y + m[1, 2] * z,
@@ -122,11 +123,11 @@ def footprint(src, dst, m, face, x, y):
     sk, sb, srx, sry, _, sh, sw = src
     dk, db, drx, dry, _, dh, dw = dst
     ax, ay, az = _edge(dk, db, drx, dry, dh, dw, face, x, y, 0.5, 0.0)
-    txx, txy, txz = _rotate(m, ax, ay, az)
+    txx, txy, txz = rotate(m, ax, ay, az)
     ax, ay, az = _edge(dk, db, drx, dry, dh, dw, face, x, y, 0.0, 0.5)
-    tyx, tyy, tyz = _rotate(m, ax, ay, az)
+    tyx, tyy, tyz = rotate(m, ax, ay, az)
     cx, cy, cz, _ = direction_at(dk, db, drx, dry, dh, dw, face, x, y)
-    qx, qy, qz = _rotate(m, cx, cy, cz)
+    qx, qy, qz = rotate(m, cx, cy, cz)
     sf, su, sv = to_uv(sk, sb, qx, qy, qz)
     px, py = to_index(su, sw, srx), to_index(sv, sh, sry)
     ex, ey, ez = _edge(sk, sb, srx, sry, sh, sw, sf, px, py, 0.5, 0.0)
@@ -194,7 +195,7 @@ def texel_taps(src, dst, m, t, lv, kx, ky, lw, lh, offsets, base, pitch, fx, fy)
             ox, oy, oz, ok = direction_at(dk, db, drx, dry, dh, dw, face, sx, sy)
             if not ok:
                 continue
-            qx, qy, qz = _rotate(m, ox, oy, oz)
+            qx, qy, qz = rotate(m, ox, oy, oz)
             base[k], pitch[k], fx[k], fy[k] = tap(
                 sk, sb, srx, sry, sh, sw, lw, lh, offsets, qx, qy, qz, lv
             )
@@ -202,7 +203,7 @@ def texel_taps(src, dst, m, t, lv, kx, ky, lw, lh, offsets, base, pitch, fx, fy)
     if k == 0:
         u, v = inside_uv(dk, to_uv_coord(float(x), dw, drx), to_uv_coord(float(y), dh, dry))
         ox, oy, oz, _ = from_uv(dk, db, face, u, v)
-        qx, qy, qz = _rotate(m, ox, oy, oz)
+        qx, qy, qz = rotate(m, ox, oy, oz)
         base[0], pitch[0], fx[0], fy[0] = tap(
             sk, sb, srx, sry, sh, sw, lw, lh, offsets, qx, qy, qz, lv
         )

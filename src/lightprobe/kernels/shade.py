@@ -25,7 +25,7 @@ import numba as nb
 import numpy as np
 
 from .lighting import sh_eval
-from .plan import level_texel, to_index
+from .plan import level_texel, rotate, to_index
 from .projections import to_uv
 from .raster import ray
 from .resample import bilinear
@@ -46,16 +46,6 @@ M_KIND, M_BASE, M_METAL, M_ROUGH, M_F0, M_FRESNEL, M_IOR, M_ETA, M_K, M_TINT = (
     17,
 )
 M_COLUMNS = 20
-
-
-@nb.njit(cache=True, inline="always")
-def _rotate(m, x, y, z):
-    """``m (3, 3)`` times ``(x, y, z)``."""
-    return (
-        m[0, 0] * x + m[0, 1] * y + m[0, 2] * z,
-        m[1, 0] * x + m[1, 1] * y + m[1, 2] * z,
-        m[2, 0] * x + m[2, 1] * y + m[2, 2] * z,
-    )
 
 
 @nb.njit(cache=True, inline="always")
@@ -118,7 +108,7 @@ def skybox(lo, hi, tri, cam, tex, out):
                 continue
             dx, dy, dz = ray(cam, width, height, i + 0.5, j + 0.5)
             inv = 1.0 / math.sqrt(dx * dx + dy * dy + dz * dz)
-            qx, qy, qz = _rotate(frame_t, dx * inv, dy * inv, dz * inv)
+            qx, qy, qz = rotate(frame_t, dx * inv, dy * inv, dz * inv)
             f, u, v = to_uv(kind, basis, qx, qy, qz)
             px, py = to_index(u, w, rule_x), to_index(v, h, rule_y)
             o, s, gx, gy = level_texel(f, px, py, 0, w0, h0, off0)
@@ -206,7 +196,7 @@ def mirror(lo, hi, normal, view, mat_id, dest, mats, tex, out):
         if mats[m, M_KIND] != MIRROR:
             continue
         nx, ny, nz, vx, vy, vz, nov = _facing(normal, view, p)
-        x, y, z = _rotate(frame_t, 2.0 * nov * nx - vx, 2.0 * nov * ny - vy, 2.0 * nov * nz - vz)
+        x, y, z = rotate(frame_t, 2.0 * nov * nx - vx, 2.0 * nov * ny - vy, 2.0 * nov * nz - vz)
         f, u, v = to_uv(kind, basis, x, y, z)
         px, py = to_index(u, w, rule_x), to_index(v, h, rule_y)
         o, s, gx, gy = level_texel(f, px, py, 0, w0, h0, off0)
@@ -242,7 +232,7 @@ def specular(lo, hi, normal, view, mat_id, dest, mats, tex, rough_scale, lut, ou
         k = (1.0 - al) * (math.sqrt(1.0 - al) + al)
         dx, dy, dz = nx + k * (rx - nx), ny + k * (ry - ny), nz + k * (rz - nz)
         inv = 1.0 / math.sqrt(dx * dx + dy * dy + dz * dz)
-        x, y, z = _rotate(frame_t, dx * inv, dy * inv, dz * inv)
+        x, y, z = rotate(frame_t, dx * inv, dy * inv, dz * inv)
         lv = min(max(rough * (2.0 - rough) * rough_scale, 0.0), nlev - 1.0)
         l0 = int(lv)
         frac = lv - l0
@@ -284,7 +274,7 @@ def diffuse(lo, hi, normal, view, mat_id, dest, mats, irr_sh, sh_norm, tex, use_
             continue
         nx, ny, nz, _, _, _, _ = _facing(normal, view, p)
         if use_irr:
-            qx, qy, qz = _rotate(frame_t, nx, ny, nz)
+            qx, qy, qz = rotate(frame_t, nx, ny, nz)
             f, u, v = to_uv(kind, basis, qx, qy, qz)
             px, py = to_index(u, w, rule_x), to_index(v, h, rule_y)
             o, s, gx, gy = level_texel(f, px, py, 0, w0, h0, off0)
