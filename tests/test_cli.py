@@ -891,3 +891,25 @@ def test_prefilter_to_another_projection_and_layout(cli, work):
     assert manifest["layout"] == "faces"
     assert all(len(lv["files"]) == 6 for lv in manifest["levels"])
     assert all((work / "f" / f).exists() for lv in manifest["levels"] for f in lv["files"])
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ("convert", "in.exr", "out.exr", "--to", "latlong"),
+        ("prefilter", "in.exr", "out.exr", "--size", 16, "--to", "sphere"),
+        ("sky", "out.exr", "--size", 64),
+    ],
+)
+def test_layout_for_a_map_that_is_no_cube_is_refused_before_any_work(cli, work, args):
+    rc, _, err = cli(*args, "--layout", "vcross")
+    assert rc == 1
+    assert "--layout vcross is for cube outputs" in err and "Traceback" not in err
+    assert not (work / "out.exr").exists()
+
+
+def test_save_refuses_a_layout_for_a_map_that_is_no_cube(tmp_path):
+    env = lp.EnvMap.from_function(linear_radiance, "latlong", 16)
+    with pytest.raises(lp.LightprobeError, match="'hcross' is for cube maps, not a latlong map"):
+        lp.save(env, tmp_path / "x.exr", layout="hcross")
+    assert not (tmp_path / "x.exr").exists()

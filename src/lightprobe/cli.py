@@ -139,6 +139,13 @@ class Writing:
     dtype: str | None
     max_memory: str | None
 
+    def check(self, projection: str) -> None:
+        """Refuse, before any work, options that cannot apply to a ``projection`` output."""
+        if self.layout and projection != "cube":
+            raise LightprobeError(
+                f"--layout {self.layout} is for cube outputs, and this one is {projection}"
+            )
+
     def save(self, env: EnvMap, out, dtype: str | None = None) -> list:
         with step(f"writing {out}"):
             return save(
@@ -238,6 +245,7 @@ def _check_output_size(proj, size, channels, max_memory):
 @_common_out
 def convert(inp, out, dst, size, rotate, basis, reading, writing):
     """Convert IN to another projection, size, layout or convention."""
+    writing.check(dst)
     env = reading.load(inp)
     if rotate:
         env = env.transform(parse_rotation(rotate))
@@ -307,6 +315,7 @@ def _sky_options(f):
 @_common_out
 def sky_cmd(out, size, dst, sun_elevation, sun_azimuth, turbidity, writing):
     """Generate a clear sky (Preetham et al. 1999) with a physically bright sun."""
+    writing.check(dst)
     from .generate import sky
 
     n = parse_size(size)
@@ -330,6 +339,7 @@ def sky_cmd(out, size, dst, sun_elevation, sun_azimuth, turbidity, writing):
 @_common_out
 def pattern_cmd(out, size, dst, writing):
     """Generate the orientation test pattern (labelled faces, 15° grid)."""
+    writing.check(dst)
     from .generate import pattern
 
     n = parse_size(size)
@@ -411,6 +421,7 @@ def sh_cmd(inp, bands, window, fmt, units, output, reading):
 @_common_out
 def irradiance_cmd(inp, out, method, bands, window, dst, size, units, reading, writing):
     """Irradiance map of IN: the light a diffuse surface of each normal receives."""
+    writing.check(dst)
     from .lighting.irradiance import irradiance
 
     env = reading.load(inp)
@@ -481,6 +492,7 @@ def prefilter_cmd(
     writing,
 ):
     """Glossy prefiltered mip chain of IN: one EXR per level and manifest.json."""
+    writing.check(dst)
     from .io.images import write_text
     from .lighting.prefilter import prefilter
 

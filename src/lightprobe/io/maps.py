@@ -181,6 +181,8 @@ def save(
     """
     conv = get_convention(convention or "lightprobe")
     kind = env.projection.name
+    if layout is not None and kind != "cube":
+        raise LightprobeError(f"{path}: layout {layout!r} is for cube maps, not a {kind} map")
     target = _projection_for(kind, conv) if kind in ("latlong", "cube") else env.projection
     frame = _frame_for(target, conv)
     check_memory(2 * env.faces.nbytes, max_memory, what=f"writing {path}")
