@@ -63,6 +63,12 @@ def source_bins(src: EnvMap) -> dict:
     return out
 
 
+def _theta_density(table: np.ndarray) -> np.ndarray:
+    """``K(θ) 2π sin θ`` on ``THETA``: the lobe per unit of ``θ``, whose integral
+    is ``∫ K dω``."""
+    return table * 2 * np.pi * np.sin(THETA)
+
+
 def _laplacian(table: np.ndarray) -> np.ndarray:
     """The zonal Laplacian ``∇²K = K'' + cot θ K'`` (``2K''`` on the axis), 0 where
     the horizon's kink makes it meaningless."""
@@ -109,7 +115,7 @@ def direct(bins: dict, table: np.ndarray, n: int) -> np.ndarray:
         L̃(n) = Σ_j w_j (LΩ)_j / Σ_j w_j Ω_j,
         w_j = K(n·d_j) (fine),  K(n·d_j) + s_j ∇²K(n·d_j) (coarse).
     """
-    dens = table * 2 * np.pi * np.sin(THETA)
+    dens = _theta_density(table)
     cdf = np.cumsum(dens)
     median = float(np.interp(0.5 * cdf[-1], cdf, THETA))
     sizes = sorted(bins)
@@ -275,7 +281,7 @@ def fis(src: EnvMap, table: np.ndarray, n: int, samples: int) -> EnvMap:
     if bright[0].size:
         excess = np.maximum(src.faces[bright] - limit, 0) * area[bright][:, None]
         dirs = src.directions()[bright]
-        norm = float(np.sum(table * 2 * np.pi * np.sin(THETA)) * THETA[1])
+        norm = float(np.sum(_theta_density(table)) * THETA[1])
         acc = out.astype(np.float64)
         kl.lobe_add(dst, dirs, excess.astype(np.float64), float(THETA[1]), table, norm, acc)
         out = acc.astype(np.float32)
@@ -284,7 +290,7 @@ def fis(src: EnvMap, table: np.ndarray, n: int, samples: int) -> EnvMap:
 
 def _samples(table: np.ndarray, n: int):
     """``n`` directions in the lobe's frame with pdf ∝ K, and their pdf (per sr)."""
-    dens = table * 2 * np.pi * np.sin(THETA)
+    dens = _theta_density(table)
     cdf = np.concatenate([[0], np.cumsum(0.5 * (dens[1:] + dens[:-1]) * np.diff(THETA))])
     total = cdf[-1]
     u1, u2 = hammersley(n)
