@@ -913,3 +913,13 @@ def test_save_refuses_a_layout_for_a_map_that_is_no_cube(tmp_path):
     with pytest.raises(lp.LightprobeError, match="'hcross' is for cube maps, not a latlong map"):
         lp.save(env, tmp_path / "x.exr", layout="hcross")
     assert not (tmp_path / "x.exr").exists()
+
+
+def test_prefilter_manifest_names_the_layout_the_convention_writes(cli, work):
+    rc, _, err = cli(
+        "prefilter", "in.exr", "pf", "--size", 16, "--levels", 1, "--out-convention", "skylibs"
+    )
+    assert rc == 0, err
+    manifest = json.loads((work / "pf" / "manifest.json").read_text())
+    assert (manifest["layout"], manifest["convention"]) == ("vcross", "skylibs")
+    assert read_raw(work / "pf" / "level_00.exr").shape == (64, 48, 3)  # a vertical cross

@@ -27,7 +27,7 @@ from .envmap import EnvMap
 from .errors import LightprobeError, LightprobeWarning
 from .frames import CONVENTIONS, parse_rotation
 from .io.layouts import LAYOUTS
-from .io.maps import load, save
+from .io.maps import cube_layout, load, save
 from .projections import PROJECTIONS, get_projection
 from .sky import SUN_AZIMUTH, SUN_ELEVATION, TURBIDITY
 from .tonemap import TONEMAPS
@@ -521,7 +521,7 @@ def prefilter_cmd(
     if dst != "cube":
         with step(f"converting the levels to {dst}"):
             maps = [m.to(proj, m.matched_size(proj)) for m in maps]
-    layout = (writing.layout or "hcross") if dst == "cube" else None
+    layout = cube_layout(writing.layout, writing.out_convention) if dst == "cube" else None
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
     for m, i in zip(maps, info, strict=True):

@@ -161,6 +161,12 @@ def _swap_openexr(faces: np.ndarray) -> np.ndarray:
     return faces[list(_EXR_FACE), :, ::-1]
 
 
+def cube_layout(layout: str | None, convention: str | None) -> str:
+    """The layout :func:`save` packs a cube map into: ``layout``, else the
+    convention's, else ``hcross``."""
+    return layout or get_convention(convention or "lightprobe").cube_layout or "hcross"
+
+
 def save(
     env: EnvMap,
     path: str | os.PathLike,
@@ -194,7 +200,7 @@ def save(
             path, env.pixels, exposure=exposure, tonemap=tonemap, dtype=dtype, attributes=attrs
         )
         return [Path(path)]
-    layout = layout or conv.cube_layout or "hcross"
+    layout = cube_layout(layout, conv.name)
     if conv.cube_faces is not None and layout == "openexr":
         stack = _swap_openexr(env.faces)
         image = stack.reshape(-1, *stack.shape[2:])
