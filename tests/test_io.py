@@ -482,6 +482,113 @@ def test_half_overflow_is_clamped_with_a_warning(tmp_path):
     assert read_image(tmp_path / "b.exr").pixels[0, 0, 0] == 70000.0
 
 
+def half_corner_cases() -> np.ndarray:
+    """float32 values where a float -> half conversion can go wrong: every finite
+    half and its float32 neighbours, every tie between neighbouring halves and its
+    neighbours (subnormals included), +-0, +-Inf, NaNs with payloads, and
+    values beyond the half range."""
+    halves = np.arange(2**16, dtype=np.uint16).view(np.float16).astype(np.float32)
+    halves = np.sort(halves[np.isfinite(halves)])
+    ties = ((halves[1:].astype(np.float64) + halves[:-1]) / 2).astype(np.float32)
+    near = [np.nextafter(v, np.float32(d)) for v in (halves, ties) for d in (-np.inf, np.inf)]
+    nans = (np.uint32(0x7F800000) | np.arange(1, 2**23, 2**15, dtype=np.uint32)).view(np.float32)
+    odd = np.array([0, -0.0, np.inf, -np.inf, 65519.99, 65520, -7e4, 1e30, -1e-30], np.float32)
+    return np.concatenate([halves, ties, *near, nans, -nans, odd])
+
+
+def oiio_half_file(path, levels: list[np.ndarray]) -> None:
+    """What write_image stored before it converted to half itself: float32 data,
+    beyond +-65504 clamped, converted by OpenImageIO on writing."""
+    h, w, c = levels[0].shape
+    spec = images.oiio.ImageSpec(w, h, c, images.oiio.HALF)
+    spec.channelnames = ("R", "G", "B")
+    spec.attribute("compression", "zip")
+    if len(levels) > 1:
+        spec.attribute("textureformat", "CubeFace Environment")
+        spec.attribute("openexr:levelmode", 1)
+        spec.tile_width = spec.tile_height = 64
+    finite = [np.where(np.isfinite(x), np.clip(x, -65504, 65504), x) for x in levels]
+    images._write_file(path, [np.ascontiguousarray(x, np.float32) for x in finite], spec, "ref")
+
+
+def half_bits(path) -> list[np.ndarray]:
+    """Every MIP level of a half EXR as its raw 16-bit patterns."""
+    inp = images.oiio.ImageInput.open(str(path))
+    out, level = [], 0
+    while inp.seek_subimage(0, level):
+        out.append(np.asarray(inp.read_image(0, level, 0, 3, images.oiio.HALF)).view(np.uint16))
+        level += 1
+    inp.close()
+    return out
+
+
+def test_half_write_is_oiio_conversion_bit_for_bit(tmp_path):
+    values = half_corner_cases()
+    px = np.resize(values, (values.size // 768 + 1) * 768).reshape(-1, 256, 3)
+    beyond = int(np.count_nonzero(np.isfinite(px) & (np.abs(px) > 65504)))
+    with pytest.warns(LightprobeWarning, match=rf"a\.exr: {beyond} values beyond the half"):
+        write_image(tmp_path / "a.exr", px)
+    oiio_half_file(tmp_path / "ref.exr", [px])
+    (got,), (ref,) = half_bits(tmp_path / "a.exr"), half_bits(tmp_path / "ref.exr")
+    np.testing.assert_array_equal(got, ref)
+    assert np.isnan(got.view(np.float16)).sum() == np.isnan(px).sum()
+    # float16 pixels are stored as they are, without a warning.
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        write_image(tmp_path / "b.exr", got.view(np.float16))
+    np.testing.assert_array_equal(half_bits(tmp_path / "b.exr")[0], ref)
+
+
+def test_half_mip_levels_are_oiio_conversion_bit_for_bit(tmp_path):
+    values = half_corner_cases()
+    # An OpenEXR cube map's chain (as save_cube_mips writes it), down to 1x1.
+    shapes = [(384, 64), (192, 32), (96, 16), (48, 8), (24, 4), (12, 2), (6, 1), (3, 1), (1, 1)]
+    levels = [np.resize(np.roll(values, 600 + 999 * k), (*hw, 3)) for k, hw in enumerate(shapes)]
+    with pytest.warns(LightprobeWarning, match="beyond the half-float limit"):
+        write_image(tmp_path / "a.exr", levels[0], mips=levels[1:], attributes={"envmap": "cube"})
+    oiio_half_file(tmp_path / "ref.exr", levels)
+    got, ref = half_bits(tmp_path / "a.exr"), half_bits(tmp_path / "ref.exr")
+    assert len(got) == len(ref) == len(shapes)
+    for g, r in zip(got, ref, strict=True):
+        np.testing.assert_array_equal(g, r)
+
+
+def test_half_pixels_and_stored_dtype():
+    x = np.array([[1.0, 7e4, np.nan, -np.inf]], np.float32)
+    with pytest.warns(LightprobeWarning, match="m.exr: 1 values beyond"):
+        h = images.half_pixels(x, "m.exr")
+    assert h.dtype == np.float16 and h.flags.c_contiguous
+    np.testing.assert_array_equal(h, np.array([[1.0, 65504, np.nan, -np.inf]], np.float16))
+    assert images.half_pixels(h) is h
+    assert (
+        images.stored_dtype("a.exr") == "half" and images.stored_dtype("a.EXR", "float") == "float"
+    )
+    assert images.stored_dtype("a.png") == "uint8" and images.stored_dtype("a.hdr") == "float"
+    assert images.stored_dtype("a.png", "half") is None and images.stored_dtype("a.xyz") is None
+
+
+@pytest.mark.parametrize("layout", ["hcross", "vcross", "hstrip", "vstrip"])
+def test_saved_half_cube_is_the_packed_float32_image_converted(tmp_path, layout):
+    # save converts the faces to half before packing them; the file is the one
+    # write_image makes of the float32 layout (OpenImageIO's conversion before).
+    from lightprobe import EnvMap, save
+    from lightprobe.io import faces_to_layout
+
+    faces = np.resize(np.roll(half_corner_cases(), 600), (6, 64, 64, 3))
+    beyond = int(np.count_nonzero(np.isfinite(faces) & (np.abs(faces) > 65504)))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        save(EnvMap.from_array(faces, "cube"), tmp_path / "a.exr", layout=layout)
+    assert [str(w.message) for w in caught] == [
+        f"{tmp_path / 'a.exr'}: {beyond} values beyond the half-float limit 65504 were "
+        "clamped to it; write with dtype='float' to keep them"
+    ]
+    oiio_half_file(tmp_path / "ref.exr", [faces_to_layout(faces, layout)])
+    np.testing.assert_array_equal(
+        half_bits(tmp_path / "a.exr")[0], half_bits(tmp_path / "ref.exr")[0]
+    )
+
+
 # --- check_finite and memory -----------------------------------------------------------------
 
 

@@ -242,7 +242,8 @@ def write_image(
         Stored pixel type: .exr 'half' (default, ZIP-compressed) or 'float';
         .tif 'float' (default), 'uint8' or 'uint16'; .png 'uint8'
         (default) or 'uint16'.  Half values beyond +-65504 are clamped with a
-        :class:`~lightprobe.errors.LightprobeWarning`.
+        :class:`~lightprobe.errors.LightprobeWarning` (see :func:`half_pixels`;
+        float16 ``pixels`` are stored as they are).
     attributes : dict, optional
         Metadata.  ``'envmap'`` ('latlong', 'cube' or None) becomes OpenEXR's
         envmap attribute; other str/int/float values are stored under their
@@ -290,10 +291,10 @@ def write_image(
         )
     if dtype in ("uint8", "uint16"):
         data = _encode_ldr(pixels, dtype, exposure, tonemap)
+    elif dtype == "half":
+        data = half_pixels(pixels, name, stacklevel=3)
     else:
         data = np.ascontiguousarray(pixels, dtype=np.float32)
-        if dtype == "half":
-            data = _clamp_half(data, name)
     spec = oiio.ImageSpec(w, h, c, _OIIO_TYPES[dtype])
     spec.channelnames = _CHANNEL_NAMES[c]
     spec.alpha_channel = _ALPHA.get(c, -1)
@@ -310,9 +311,10 @@ def write_image(
     if mips:
         if ext != ".exr":
             raise LightprobeError(f"{name}: only .exr files store MIP levels")
-        levels += [np.ascontiguousarray(m, np.float32) for m in mips]
         if dtype == "half":
-            levels[1:] = [_clamp_half(m, name) for m in levels[1:]]
+            levels += [half_pixels(m, name, stacklevel=3) for m in mips]
+        else:
+            levels += [np.ascontiguousarray(m, np.float32) for m in mips]
         spec.attribute("openexr:levelmode", 1)
         spec.tile_width = spec.tile_height = 64  # one tile size on every level, as OpenEXR needs
     atomic_write(p, lambda tmp: _write_file(tmp, levels, spec, name), name)
@@ -331,7 +333,48 @@ def _encode_ldr(pixels: np.ndarray, dtype: str, exposure: float, method: str) ->
     return np.rint(out * top).astype(dtype)
 
 
-def _clamp_half(data: np.ndarray, name: str) -> np.ndarray:
+def stored_dtype(path: str | os.PathLike, dtype: str | None = None) -> str | None:
+    """The pixel type :func:`write_image` stores for ``path`` and ``dtype``.
+
+    ``dtype``, else the extension's default; None where the file type cannot
+    be written or cannot store ``dtype`` (:func:`write_image` then refuses it).
+    """
+    allowed = WRITE_DTYPES.get(Path(path).suffix.lower(), ())
+    stored = dtype or (allowed[0] if allowed else None)
+    return stored if stored in allowed else None
+
+
+def half_pixels(pixels: np.ndarray, name: str = "pixels", *, stacklevel: int = 2) -> np.ndarray:
+    """``pixels`` as the float16 values a half-float file stores.
+
+    Finite values beyond +-65504 are clamped to it with a
+    :class:`~lightprobe.errors.LightprobeWarning`; NaN and +-Inf stay as
+    they are.  The rest is rounded to nearest, ties to even, from float32:
+    bit for bit OpenImageIO's own conversion, done here because numpy's
+    is faster and OpenImageIO then writes the values as they are.  float16
+    input is returned as is (contiguous).
+
+    Parameters
+    ----------
+    pixels : ndarray
+        Linear values.
+    name : str
+        What to call the data in the warning, usually the file name.
+    stacklevel : int
+        The warning's, as :func:`warnings.warn` counts it from here: 2 is the caller.
+
+    Returns
+    -------
+    float16 ndarray, C-contiguous
+    """
+    x = np.asarray(pixels)
+    if x.dtype == np.float16:
+        return np.ascontiguousarray(x)
+    data = _clamp_half(np.ascontiguousarray(x, dtype=np.float32), name, stacklevel + 1)
+    return data.astype(np.float16)
+
+
+def _clamp_half(data: np.ndarray, name: str, stacklevel: int) -> np.ndarray:
     if data.size and -HALF_MAX <= data.min() and data.max() <= HALF_MAX:
         return data  # the usual case, without full-size temporaries (NaN fails the test)
     over = np.isfinite(data) & (np.abs(data) > HALF_MAX)
@@ -341,7 +384,7 @@ def _clamp_half(data: np.ndarray, name: str) -> np.ndarray:
             f"{name}: {n} values beyond the half-float limit 65504 were clamped to it; "
             "write with dtype='float' to keep them",
             LightprobeWarning,
-            stacklevel=3,
+            stacklevel=stacklevel,
         )
         data = np.where(over, np.copysign(np.float32(HALF_MAX), data), data)
     return data

@@ -19,7 +19,7 @@ from ..envmap import EnvMap
 from ..errors import LightprobeError
 from ..frames import Convention, get_convention
 from ..projections import Cube, Projection, get_projection
-from .images import check_finite, check_memory, read_image, write_image
+from .images import check_finite, check_memory, half_pixels, read_image, stored_dtype, write_image
 from .layouts import face_paths, faces_to_layout, guess_layout, layout_to_faces
 
 #: OpenEXR stacks cube faces +X, -X, +Y, -Y, +Z, -Z top to bottom; in our
@@ -207,7 +207,12 @@ def save(
     elif layout == "faces":
         return _write_faces(env, face_paths(path), exposure=exposure, tonemap=tonemap, dtype=dtype)
     else:
-        image = faces_to_layout(env.faces, layout)
+        faces = env.faces
+        if stored_dtype(path, dtype) == "half":
+            # Converted before packing: half the values (a cross's empty cells
+            # are none) and a half-size image; write_image stores them as they are.
+            faces = half_pixels(faces, str(path), stacklevel=3)
+        image = faces_to_layout(faces, layout)
     write_image(path, image, exposure=exposure, tonemap=tonemap, dtype=dtype, attributes=attrs)
     return [Path(path)]
 
