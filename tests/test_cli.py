@@ -860,6 +860,29 @@ def test_executable_exit_codes_and_no_traceback(bad_files, argv, code):
         assert not (bad_files / "out2.exr").exists()
 
 
+def test_run_keeps_numba_from_scipy_blas_and_cffi(bad_files):
+    # run() tells numba there is no BLAS and no cffi (each costs its first
+    # kernel load time); the kernels load and run without them.
+    code = (
+        "import sys; sys.argv = ['lightprobe', *sys.argv[1:]]\n"
+        "from lightprobe.cli import run\n"
+        "try:\n    run()\n"
+        "finally:\n"
+        "    print(sorted(m for m in ('cffi', 'scipy.linalg') if sys.modules.get(m)))\n"
+    )
+    argv = ["convert", "in.exr", "out3.exr", "--to", "latlong", "--size", "16"]
+    proc = subprocess.run(
+        [sys.executable, "-c", code, *argv],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=bad_files,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]"
+    assert lp.load(bad_files / "out3.exr").shape == (1, 8, 16)
+
+
 @pytest.mark.parametrize("bad", ["-z", "-z,+z", "q,w", "1,2,3,4,5,nan"])
 def test_bad_basis_is_one_clear_error(tmp_path, capsys, bad):
     import lightprobe as lp

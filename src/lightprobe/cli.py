@@ -662,9 +662,13 @@ def run() -> None:
 
     numba checks for BLAS (by importing ``scipy.linalg``, ~0.15 s) the first
     time it loads any kernel; lightprobe's kernels use no BLAS, so the command
-    tells numba there is none.  Only this process, never a library user's.
+    tells numba there is none.  Likewise, numba's typing registries import
+    cffi and build a ``cffi.FFI()`` on that first load, to type cffi
+    functions (~0.02-0.05 s); lightprobe calls none, and nothing the
+    command runs needs cffi.  Only this process, never a library user's.
     """
     sys.modules.setdefault("scipy.linalg.cython_blas", None)
+    sys.modules.setdefault("cffi", None)
     sys.exit(main())
 
 
