@@ -252,13 +252,27 @@ def corner_weights(frac, t):
 
 
 @nb.njit(cache=True)
-def column_sums(ptr, idx, w, corner, frac, pitch, g, n_src):
-    """``c = Wᵀ g`` for the sparse operator of a plan (see :func:`apply_operator`), float64."""
+def column_sums(ptr, idx, w, corner, frac, pitch, g, n_src, x_rows, x_lev, x_base):
+    """``c = Wᵀ g`` for the sparse operator of a plan (see :func:`apply_operator`), float64.
+
+    A tap into the x-levels (``corner >= n_src``) is spread over the level-0
+    texels that its block's texels average (:func:`x_levels`).
+    """
     c = np.zeros(n_src)
     for t in range(corner.size):
         gt = g[t]
         j = corner[t]
-        if j >= 0:
+        if j >= n_src:
+            w0, w1, w2, w3 = corner_weights(frac, t)
+            b, xp = x_level_of(j - n_src, pitch, x_base)
+            r = j - n_src - x_base[b - 1]
+            ix, s = r % xp, x_lev[b - 1] + r // xp
+            ix1 = ix + 1 if ix + 1 < xp - 1 else 0  # the pad repeats column 0
+            for xq, sq, wq in ((ix, s, w0), (ix1, s, w1), (ix, s + 1, w2), (ix1, s + 1, w3)):
+                k0 = x_rows[sq] * pitch + (xq << b)
+                for k in range(k0, k0 + (1 << b)):
+                    c[k] += gt * wq / (1 << b)
+        elif j >= 0:
             w0, w1, w2, w3 = corner_weights(frac, t)
             c[j] += gt * w0
             c[j + 1] += gt * w1
@@ -270,42 +284,144 @@ def column_sums(ptr, idx, w, corner, frac, pitch, g, n_src):
     return c
 
 
+@nb.njit(cache=True, inline="always")
+def x_level_of(q, width, x_base):
+    """The x-level ``b`` of flat x-level texel ``q`` and that level's row pitch.
+
+    Counted without a branch: neighbouring texels of a cube's pole face lie
+    on rings of different levels, and a mispredicted loop exit per texel
+    cost more than the tap.
+    """
+    b = 1
+    for k in range(1, x_base.size - 1):
+        b += q >= x_base[k]
+    return b, (width >> b) + 1
+
+
 @nb.njit(parallel=True, cache=True, fastmath=_FAST)
-def apply_operator(ptr, idx, w, corner, frac, pitch, data, spk, delta, scale, out):
+def x_levels(data, width, x_rows, x_lev, x_base, out):
+    """X-levels of a source ``data (N, C)`` whose rows have ``width`` texels of one
+    solid angle each (a lat-long): level ``b`` of a row averages ``2^b``
+    neighbours along it, so a footprint ``2^b`` texels wide and one high is
+    one bilinear tap there.
+
+    Level ``b`` holds source rows ``x_rows[x_lev[b-1]:x_lev[b]]`` (sorted);
+    its row slot ``s`` starts at ``x_base[b-1] + s (width / 2^b + 1)``: the
+    level's ``width / 2^b`` texels and one more, a copy of the first (the
+    rows wrap), so a bilinear block never leaves the row.
+    """
+    c_n = data.shape[1]
+    flat, dst = data.reshape(-1), out.reshape(-1)
+    for s in nb.prange(x_rows.size):
+        b = 1
+        while x_lev[b] <= s:
+            b += 1
+        n = width >> b
+        o = (x_base[b - 1] + (s - x_lev[b - 1]) * (n + 1)) * c_n
+        r = x_rows[s] * width * c_n
+        # Halve the row b times, a pair of texels at a time: the last pass
+        # writes the level, the ones before it two scratch rows in turn.
+        half = (width // 2) * c_n
+        odd, even = np.empty(half, np.float32), np.empty(half, np.float32)
+        for lv in range(1, b + 1):
+            m = (width >> lv) * c_n
+            src = flat[r : r + 2 * m] if lv == 1 else (even[: 2 * m] if lv % 2 else odd[: 2 * m])
+            into = dst[o : o + m] if lv == b else (odd[:m] if lv % 2 else even[:m])
+            _halve(src, into, c_n)
+        for c in range(c_n):
+            dst[o + n * c_n + c] = dst[o + c]
+
+
+@nb.njit(cache=True, inline="always", fastmath=_FAST)
+def _halve(src, dst, c_n):
+    """``dst[i] = (src[2i] + src[2i + 1]) / 2`` for the texels (``c_n`` channels,
+    flat) of ``dst``; RGB spelt out, so that it vectorises."""
+    h = np.float32(0.5)
+    if c_n == 3:
+        for i in range(dst.size // 3):
+            dst[3 * i] = h * (src[6 * i] + src[6 * i + 3])
+            dst[3 * i + 1] = h * (src[6 * i + 1] + src[6 * i + 4])
+            dst[3 * i + 2] = h * (src[6 * i + 2] + src[6 * i + 5])
+        return
+    for i in range(dst.size // c_n):
+        for c in range(c_n):
+            dst[i * c_n + c] = h * (src[2 * i * c_n + c] + src[(2 * i + 1) * c_n + c])
+
+
+@nb.njit(cache=True)
+def x_level_spikes(out, width, x_rows, x_lev, x_base, spk, delta):
+    """Add the bright texels' ``δ`` (source texels ``spk``) to the x-levels in
+    ``out`` as :func:`x_levels` would have averaged it in, pads included."""
+    for k in range(spk.size):
+        y, x = spk[k] // width, spk[k] % width
+        for b in range(1, x_lev.size):
+            rows = x_rows[x_lev[b - 1] : x_lev[b]]
+            s = np.searchsorted(rows, y)
+            if s >= rows.size or rows[s] != y:
+                continue
+            n = width >> b
+            o = x_base[b - 1] + s * (n + 1)
+            for c in range(out.shape[1]):
+                v = delta[k, c] / (1 << b)
+                out[o + (x >> b), c] += v
+                if x >> b == 0:
+                    out[o + n, c] += v
+
+
+@nb.njit(parallel=True, cache=True, fastmath=_FAST)
+def apply_operator(ptr, idx, w, corner, frac, pitch, data, xl, x_base, spk, delta, scale, out):
     """``out = scale * W (data + δ)`` for the sparse operator ``W`` of a plan.
 
     Row ``t`` is one bilinear tap where ``j = corner[t] >= 0``: the 2x2 block
     of source texels ``j, j + 1, j + pitch, j + pitch + 1`` with the weights
-    of :func:`corner_weights`.  Otherwise it is row ``r = -1 - j`` of the CSR
-    part: ``w[k]`` at source texels ``idx[k]``, ``ptr[r] <= k < ptr[r+1]``,
-    sorted by index.
+    of :func:`corner_weights`, or, from ``j >= N`` (the source's texel count),
+    the block at ``j - N`` of the x-levels ``xl`` (:func:`x_levels`, which
+    start at ``x_base``; they already hold ``δ``).  Otherwise it is row ``r = -1 - j``
+    of the CSR part: ``w[k]`` at source texels ``idx[k]``,
+    ``ptr[r] <= k < ptr[r+1]``, sorted by index.
     ``δ`` is non-zero only at the sorted source texels ``spk`` (``delta`` per
-    channel); a row whose index range holds none of them skips the lookup.
+    channel); a row whose index range holds none of them skips the lookup,
+    in a second pass that runs only when there are bright texels.
     """
+    n_src = data.shape[0]
     for t in nb.prange(corner.size):
         if data.shape[1] == 3:  # RGB: scalar sums, one write per texel
-            s0, s1, s2 = _row_rgb(ptr, idx, w, corner, frac, pitch, data, t)
+            j = corner[t]
+            if j >= n_src:
+                s0, s1, s2 = _tap_rgb(
+                    xl, j - n_src, x_level_of(j - n_src, pitch, x_base)[1], frac, t
+                )
+            elif j >= 0:
+                s0, s1, s2 = _tap_rgb(data, j, pitch, frac, t)
+            else:
+                s0, s1, s2 = _csr_rgb(ptr, idx, w, data, -1 - j)
             out[t, 0], out[t, 1], out[t, 2] = s0 * scale[0], s1 * scale[1], s2 * scale[2]
         else:
             for c in range(data.shape[1]):
-                out[t, c] = _row_channel(ptr, idx, w, corner, frac, pitch, data, t, c) * scale[c]
-        if spk.size:
-            _row_spikes(ptr, idx, w, corner, frac, pitch, spk, delta, scale, t, out)
+                out[t, c] = _row_channel(ptr, idx, w, corner, frac, pitch, data, xl, x_base, t, c)
+                out[t, c] *= scale[c]
+    if spk.size:
+        for t in nb.prange(corner.size):
+            if corner[t] < n_src:
+                _row_spikes(ptr, idx, w, corner, frac, pitch, spk, delta, scale, t, out)
 
 
 @nb.njit(cache=True, inline="always")
-def _row_rgb(ptr, idx, w, corner, frac, pitch, data, t):
-    """Row ``t`` of :func:`apply_operator` applied to RGB ``data``, unscaled."""
-    j = corner[t]
-    if j >= 0:
-        w0, w1, w2, w3 = corner_weights(frac, t)
-        j1, j2, j3 = j + 1, j + pitch, j + pitch + 1
-        s0 = w0 * data[j, 0] + w1 * data[j1, 0] + w2 * data[j2, 0] + w3 * data[j3, 0]
-        s1 = w0 * data[j, 1] + w1 * data[j1, 1] + w2 * data[j2, 1] + w3 * data[j3, 1]
-        s2 = w0 * data[j, 2] + w1 * data[j1, 2] + w2 * data[j2, 2] + w3 * data[j3, 2]
-        return s0, s1, s2
+def _tap_rgb(data, j, pitch, frac, t):
+    """Single-tap row ``t``: the RGB 2x2 block of ``data`` at ``j``, unscaled."""
+    w0, w1, w2, w3 = corner_weights(frac, t)
+    j1, j2, j3 = j + 1, j + pitch, j + pitch + 1
+    s0 = w0 * data[j, 0] + w1 * data[j1, 0] + w2 * data[j2, 0] + w3 * data[j3, 0]
+    s1 = w0 * data[j, 1] + w1 * data[j1, 1] + w2 * data[j2, 1] + w3 * data[j3, 1]
+    s2 = w0 * data[j, 2] + w1 * data[j1, 2] + w2 * data[j2, 2] + w3 * data[j3, 2]
+    return s0, s1, s2
+
+
+@nb.njit(cache=True, inline="always")
+def _csr_rgb(ptr, idx, w, data, r):
+    """CSR row ``r`` applied to RGB ``data``, unscaled."""
     s0 = s1 = s2 = np.float32(0.0)
-    for k in range(ptr[-1 - j], ptr[-j]):
+    for k in range(ptr[r], ptr[r + 1]):
         jk, wk = idx[k], w[k]
         s0 += wk * data[jk, 0]
         s1 += wk * data[jk, 1]
@@ -314,17 +430,16 @@ def _row_rgb(ptr, idx, w, corner, frac, pitch, data, t):
 
 
 @nb.njit(cache=True, inline="always")
-def _row_channel(ptr, idx, w, corner, frac, pitch, data, t, c):
+def _row_channel(ptr, idx, w, corner, frac, pitch, data, xl, x_base, t, c):
     """Row ``t`` of :func:`apply_operator` applied to channel ``c`` of ``data``, unscaled."""
     j = corner[t]
     if j >= 0:
+        src, p = data, pitch
+        if j >= data.shape[0]:
+            j -= data.shape[0]
+            src, p = xl, x_level_of(j, pitch, x_base)[1]
         w0, w1, w2, w3 = corner_weights(frac, t)
-        return (
-            w0 * data[j, c]
-            + w1 * data[j + 1, c]
-            + w2 * data[j + pitch, c]
-            + w3 * data[j + pitch + 1, c]
-        )
+        return w0 * src[j, c] + w1 * src[j + 1, c] + w2 * src[j + p, c] + w3 * src[j + p + 1, c]
     v = np.float32(0.0)
     for k in range(ptr[-1 - j], ptr[-j]):
         v += w[k] * data[idx[k], c]
