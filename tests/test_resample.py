@@ -18,7 +18,7 @@ import pytest
 
 from lightprobe.envmap import EnvMap
 from lightprobe.errors import LightprobeError
-from lightprobe.kernels.resample import source_stats
+from lightprobe.kernels.resample import source_stats, x_levels
 from lightprobe.projections import Angular, Cube, LatLong, Octahedral, Paraboloid, Sphere
 from lightprobe.resample import resample
 
@@ -555,6 +555,23 @@ def test_source_stats_row_maxima_and_sums(c_n):
         axis=1,
     )
     np.testing.assert_allclose(sums, want, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("c_n", [3, 1])
+def test_x_levels_are_row_means(c_n):
+    """Level b of a row is the mean of 2^b neighbours, then a copy of its
+    first texel (the wrap), in slots per level."""
+    data = np.random.default_rng(4).random((6, 16, c_n)).astype(np.float32)
+    x_rows = np.array([1, 4, 2, 3, 4], np.int32)  # level 1: rows 1, 4; level 2: 2, 3, 4
+    x_lev, x_base = np.array([0, 2, 5]), np.array([0, 2 * 9, 2 * 9 + 3 * 5])
+    xl = np.full((int(x_base[-1]), c_n), np.nan, np.float32)
+    x_levels(data.ravel(), 16, c_n, x_rows, x_lev, x_base, xl)
+    for b, rows, base in ((1, [1, 4], 0), (2, [2, 3, 4], 18)):
+        n = 16 >> b
+        want = data[rows].reshape(len(rows), n, 2**b, c_n).mean(axis=2)
+        want = np.concatenate([want, want[:, :1]], axis=1)
+        got = xl[base : base + len(rows) * (n + 1)].reshape(len(rows), n + 1, c_n)
+        np.testing.assert_allclose(got, want, rtol=1e-6)
 
 
 def test_signed_zero_mean_map_is_not_rescaled():

@@ -482,7 +482,7 @@ def resample(
     x_levels = (p.x_rows, p.x_lev, p.x_base)
     xl = np.empty((int(p.x_base[-1]), c_n), np.float32)
     if p.x_rows.size:
-        kr.x_levels(flat, src_shape[2], *x_levels, xl)
+        kr.x_levels(flat.ravel(), src_shape[2], c_n, *x_levels, xl)
         if spk.size:
             kr.x_level_spikes(xl, src_shape[2], *x_levels, spk, delta)
     out = np.empty((p.corner.size, c_n), np.float32)

@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
+from llvmlite import ir
+from numba.core import cgutils, types
+from numba.extending import intrinsic
 
 
 @nb.njit(cache=True, inline="always")
@@ -256,7 +259,7 @@ def column_sums(ptr, idx, w, corner, frac, pitch, g, n_src, x_rows, x_lev, x_bas
     """``c = Wᵀ g`` for the sparse operator of a plan (see :func:`apply_operator`), float64.
 
     A tap into the x-levels (``corner >= n_src``) is spread over the level-0
-    texels that its block's texels average (:func:`x_levels`).
+    texels that its block's texels average (:func:`x_level_slot`).
     """
     c = np.zeros(n_src)
     for t in range(corner.size):
@@ -298,38 +301,44 @@ def x_level_of(q, width, x_base):
     return b, (width >> b) + 1
 
 
-@nb.njit(parallel=True, cache=True, fastmath=_FAST)
-def x_levels(data, width, x_rows, x_lev, x_base, out):
-    """X-levels of a source ``data (N, C)`` whose rows have ``width`` texels of one
-    solid angle each (a lat-long): level ``b`` of a row averages ``2^b``
-    neighbours along it, so a footprint ``2^b`` texels wide and one high is
-    one bilinear tap there.
+@nb.njit(parallel=True, cache=True)
+def x_levels(data, width, c_n, x_rows, x_lev, x_base, xl):
+    """Every row slot of the x-levels ``xl`` (:func:`x_level_slot`) of a source
+    ``data`` (flat, rows of ``width`` texels of ``c_n`` channels)."""
+    for s in nb.prange(x_rows.size):
+        x_level_slot(data, width, c_n, s, x_rows, x_lev, x_base, xl)
+
+
+@nb.njit(cache=True, fastmath=_FAST, inline="always")
+def x_level_slot(data, width, c_n, s, x_rows, x_lev, x_base, xl):
+    """Row slot ``s`` of the x-levels ``xl`` of a source ``data`` (flat, rows of
+    ``width`` texels of one solid angle each: a lat-long).  Level ``b`` of a
+    row averages ``2^b`` neighbours along it, so a footprint ``2^b`` texels
+    wide and one high is one bilinear tap there.
 
     Level ``b`` holds source rows ``x_rows[x_lev[b-1]:x_lev[b]]`` (sorted);
-    its row slot ``s`` starts at ``x_base[b-1] + s (width / 2^b + 1)``: the
-    level's ``width / 2^b`` texels and one more, a copy of the first (the
-    rows wrap), so a bilinear block never leaves the row.
+    its row slot ``s`` starts at texel ``x_base[b-1] + s (width / 2^b + 1)``
+    of ``xl``: the level's ``width / 2^b`` texels and one more, a copy of the
+    first (the rows wrap), so a bilinear block never leaves the row.
     """
-    c_n = data.shape[1]
-    flat, dst = data.reshape(-1), out.reshape(-1)
-    for s in nb.prange(x_rows.size):
-        b = 1
-        while x_lev[b] <= s:
-            b += 1
-        n = width >> b
-        o = (x_base[b - 1] + (s - x_lev[b - 1]) * (n + 1)) * c_n
-        r = x_rows[s] * width * c_n
-        # Halve the row b times, a pair of texels at a time: the last pass
-        # writes the level, the ones before it two scratch rows in turn.
-        half = (width // 2) * c_n
-        odd, even = np.empty(half, np.float32), np.empty(half, np.float32)
-        for lv in range(1, b + 1):
-            m = (width >> lv) * c_n
-            src = flat[r : r + 2 * m] if lv == 1 else (even[: 2 * m] if lv % 2 else odd[: 2 * m])
-            into = dst[o : o + m] if lv == b else (odd[:m] if lv % 2 else even[:m])
-            _halve(src, into, c_n)
-        for c in range(c_n):
-            dst[o + n * c_n + c] = dst[o + c]
+    dst = xl.reshape(-1)
+    b = 1
+    while x_lev[b] <= s:
+        b += 1
+    n = width >> b
+    o = (x_base[b - 1] + (s - x_lev[b - 1]) * (n + 1)) * c_n
+    r = x_rows[s] * width * c_n
+    # Halve the row b times, a pair of texels at a time: the last pass
+    # writes the level, the ones before it two scratch rows in turn.
+    half = (width // 2) * c_n
+    odd, even = np.empty(half, np.float32), np.empty(half, np.float32)
+    for lv in range(1, b + 1):
+        m = (width >> lv) * c_n
+        src = data[r : r + 2 * m] if lv == 1 else (even[: 2 * m] if lv % 2 else odd[: 2 * m])
+        into = dst[o : o + m] if lv == b else (odd[:m] if lv % 2 else even[:m])
+        _halve(src, into, c_n)
+    for c in range(c_n):
+        dst[o + n * c_n + c] = dst[o + c]
 
 
 @nb.njit(cache=True, inline="always", fastmath=_FAST)
@@ -351,7 +360,7 @@ def _halve(src, dst, c_n):
 @nb.njit(cache=True)
 def x_level_spikes(out, width, x_rows, x_lev, x_base, spk, delta):
     """Add the bright texels' ``δ`` (source texels ``spk``) to the x-levels in
-    ``out`` as :func:`x_levels` would have averaged it in, pads included."""
+    ``out`` as :func:`x_level_slot` would have averaged it in, pads included."""
     for k in range(spk.size):
         y, x = spk[k] // width, spk[k] % width
         for b in range(1, x_lev.size):
@@ -368,6 +377,38 @@ def x_level_spikes(out, width, x_rows, x_lev, x_base, spk, delta):
                     out[o + n, c] += v
 
 
+@intrinsic
+def _prefetch(typingctx, array, row):
+    """Ask the memory for row ``row`` of a 2-D ``array`` ahead of its use
+    (LLVM's ``llvm.prefetch``: a read, kept in every cache level).  A hint
+    only: nothing is read, so an index past the end is harmless."""
+
+    def codegen(context, builder, signature, args):
+        aty, ity = signature.args
+        ary = context.make_array(aty)(context, builder, args[0])
+        index = [
+            context.cast(builder, args[1], ity, types.intp),
+            context.get_constant(types.intp, 0),
+        ]
+        ptr = cgutils.get_item_pointer(context, builder, aty, ary, index, wraparound=False)
+        i8p, i32 = ir.IntType(8).as_pointer(), ir.IntType(32)
+        fn = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]), "llvm.prefetch.p0"
+        )
+        flags = [ir.Constant(i32, k) for k in (0, 3, 1)]  # read, keep everywhere, data
+        builder.call(fn, [builder.bitcast(ptr, i8p), *flags])
+        return context.get_dummy_value()
+
+    return types.void(array, row), codegen
+
+
+#: How many output texels ahead :func:`apply_operator` asks for a single tap's
+#: source rows.  The cube faces that read polar rows sweep across many rows,
+#: and without it each tap waited for its memory (2k lat-long to a 512 cube:
+#: 14 -> 11 ms on one thread).
+_AHEAD = 32
+
+
 @nb.njit(parallel=True, cache=True, fastmath=_FAST)
 def apply_operator(ptr, idx, w, corner, frac, pitch, data, xl, x_base, spk, delta, scale, out):
     """``out = scale * W (data + δ)`` for the sparse operator ``W`` of a plan.
@@ -375,7 +416,7 @@ def apply_operator(ptr, idx, w, corner, frac, pitch, data, xl, x_base, spk, delt
     Row ``t`` is one bilinear tap where ``j = corner[t] >= 0``: the 2x2 block
     of source texels ``j, j + 1, j + pitch, j + pitch + 1`` with the weights
     of :func:`corner_weights`, or, from ``j >= N`` (the source's texel count),
-    the block at ``j - N`` of the x-levels ``xl`` (:func:`x_levels`, which
+    the block at ``j - N`` of the x-levels ``xl`` (:func:`x_level_slot`, which
     start at ``x_base``; they already hold ``δ``).  Otherwise it is row ``r = -1 - j``
     of the CSR part: ``w[k]`` at source texels ``idx[k]``,
     ``ptr[r] <= k < ptr[r+1]``, sorted by index.
@@ -385,6 +426,8 @@ def apply_operator(ptr, idx, w, corner, frac, pitch, data, xl, x_base, spk, delt
     """
     n_src = data.shape[0]
     for t in nb.prange(corner.size):
+        if t + _AHEAD < corner.size:
+            _prefetch_tap(corner[t + _AHEAD], pitch, data, xl, x_base)
         if data.shape[1] == 3:  # RGB: scalar sums, one write per texel
             j = corner[t]
             if j >= n_src:
@@ -404,6 +447,18 @@ def apply_operator(ptr, idx, w, corner, frac, pitch, data, xl, x_base, spk, delt
         for t in nb.prange(corner.size):
             if corner[t] < n_src:
                 _row_spikes(ptr, idx, w, corner, frac, pitch, spk, delta, scale, t, out)
+
+
+@nb.njit(cache=True, inline="always")
+def _prefetch_tap(j, pitch, data, xl, x_base):
+    """Prefetch both rows of single-tap corner ``j`` (of :func:`apply_operator`)."""
+    n_src = data.shape[0]
+    if j >= n_src:
+        _prefetch(xl, j - n_src)
+        _prefetch(xl, j - n_src + x_level_of(j - n_src, pitch, x_base)[1])
+    elif j >= 0:
+        _prefetch(data, j)
+        _prefetch(data, j + pitch)
 
 
 @nb.njit(cache=True, inline="always")
