@@ -862,13 +862,17 @@ def test_executable_exit_codes_and_no_traceback(bad_files, argv, code):
 
 def test_run_keeps_numba_from_scipy_blas_and_cffi(bad_files):
     # run() tells numba there is no BLAS and no cffi (each costs its first
-    # kernel load time); the kernels load and run without them.
+    # kernel load time); the kernels load and run without them.  It leaves by
+    # os._exit, so the check runs there.
     code = (
-        "import sys; sys.argv = ['lightprobe', *sys.argv[1:]]\n"
+        "import os, sys; sys.argv = ['lightprobe', *sys.argv[1:]]\n"
+        "leave = os._exit\n"
+        "def check(code):\n"
+        "    print(sorted(m for m in ('cffi', 'scipy.linalg') if sys.modules.get(m)), flush=True)\n"
+        "    leave(code)\n"
+        "os._exit = check\n"
         "from lightprobe.cli import run\n"
-        "try:\n    run()\n"
-        "finally:\n"
-        "    print(sorted(m for m in ('cffi', 'scipy.linalg') if sys.modules.get(m)))\n"
+        "run()\n"
     )
     argv = ["convert", "in.exr", "out3.exr", "--to", "latlong", "--size", "16"]
     proc = subprocess.run(

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import os
 import re
 import sys
 import time
@@ -666,10 +667,19 @@ def run() -> None:
     cffi and build a ``cffi.FFI()`` on that first load, to type cffi
     functions (~0.02-0.05 s); lightprobe calls none, and nothing the
     command runs needs cffi.  Only this process, never a library user's.
+
+    Once a command has returned, its files are written, closed and renamed
+    into place, so the process flushes its output and leaves without the
+    interpreter's teardown: freeing the objects of numba, LLVM and
+    OpenImageIO took ~0.15 s, a sixth of a whole conversion.  A command that
+    raises still unwinds normally.
     """
     sys.modules.setdefault("scipy.linalg.cython_blas", None)
     sys.modules.setdefault("cffi", None)
-    sys.exit(main())
+    code = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 if __name__ == "__main__":

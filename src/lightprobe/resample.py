@@ -275,7 +275,7 @@ def _build_plan(src, src_shape, dst, dst_shape, mkey, kmax) -> Plan:
     src_area = src.solid_angles(src_shape)
     area = _row_areas(src_area).astype(np.float32)
     lev, nx, ny, cnt = (np.zeros(n_tex, np.int32) for _ in range(4))
-    xtap = np.zeros((n_tex, 5))
+    xtap = np.zeros((n_tex, 5), np.float32)
     n_x = _x_levels(src, src_shape, area)
     kp.sample_counts(
         sg, dg, m, dst_area, 4, float(kmax), float(_NMAX), _SLACK, nlev, n_x,

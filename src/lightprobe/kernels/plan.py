@@ -159,7 +159,7 @@ def sample_counts(
     a texel that needs several samples at level 0 but fits one bilinear tap
     at x-level ``b <= xlev`` (its footprint ``2^b`` times narrower in x) takes
     that tap: ``xtap[t] = (b, ix, iy, gx, gy)`` with ``ix`` at level ``b``,
-    ``iy`` a level-0 row (``0 <= iy < H - 1``) and the fractions as float64;
+    ``iy`` a level-0 row (``0 <= iy < H - 1``) and the fractions, as float32;
     ``xtap[t, 0] = 0`` for every other texel.
     """
     dk, db, drx, dry, _, dh, dw = dst
