@@ -462,8 +462,12 @@ def resample(
     flat = data.reshape(-1, c_n)
     spk, delta = np.empty(0, np.int64), np.empty((0, c_n), np.float32)
     scale = np.ones(c_n, np.float32)
-    if preserve_energy and p.full:
-        sums, top = kr.source_stats(flat.ravel(), p.src_area, p.colw, src_shape[2], c_n)
+    x_levels = (p.x_rows, p.x_lev, p.x_base)
+    xl = np.empty((int(p.x_base[-1]), c_n), np.float32)
+    if preserve_energy and p.full:  # the statistics, with the x-levels made alongside
+        sums, top = kr.source_pass(
+            flat.ravel(), p.src_area, p.colw, src_shape[2], c_n, *x_levels, xl
+        )
         e_in, e_abs, e_w = sums.sum(axis=0)
         limit = (_SPIKE * e_abs / (4 * np.pi)).astype(np.float32)
         rows = np.nonzero(np.any(top > limit, axis=1))[0]
@@ -479,12 +483,10 @@ def resample(
         # where the total is positive and not a cancellation (a signed map).
         ok = (e_in > _CANCEL * e_abs) & (e_w > 0)
         scale = np.where(ok, e_in / np.where(ok, e_w, 1.0), 1.0).astype(np.float32)
-    x_levels = (p.x_rows, p.x_lev, p.x_base)
-    xl = np.empty((int(p.x_base[-1]), c_n), np.float32)
-    if p.x_rows.size:
+    elif p.x_rows.size:
         kr.x_levels(flat.ravel(), src_shape[2], c_n, *x_levels, xl)
-        if spk.size:
-            kr.x_level_spikes(xl, src_shape[2], *x_levels, spk, delta)
+    if spk.size and p.x_rows.size:
+        kr.x_level_spikes(xl, src_shape[2], *x_levels, spk, delta)
     out = np.empty((p.corner.size, c_n), np.float32)
     kr.apply_operator(
         p.ptr, p.idx, p.w, p.corner, p.frac, src_shape[2], flat, xl, p.x_base,

@@ -302,6 +302,24 @@ def x_level_of(q, width, x_base):
 
 
 @nb.njit(parallel=True, cache=True)
+def source_pass(data, area, colw, width, c_n, x_rows, x_lev, x_base, xl):
+    """:func:`source_stats` on one thread while the other makes the x-levels
+    (:func:`x_level_slot`): the statistics' loop vectorises only as a serial
+    function of its own, and both read the source from memory (2k lat-long
+    to a 512 cube: 3.9 ms, against 4.9 ms one after the other)."""
+    rows = data.size // (width * c_n)
+    sums, top = np.empty((rows, 3, c_n)), np.empty((rows, c_n), np.float32)
+    for task in nb.prange(2):
+        if task == 0:
+            s, t = source_stats(data, area, colw, width, c_n)
+            sums[:], top[:] = s, t
+        else:
+            for k in range(x_rows.size):
+                x_level_slot(data, width, c_n, k, x_rows, x_lev, x_base, xl)
+    return sums, top
+
+
+@nb.njit(parallel=True, cache=True)
 def x_levels(data, width, c_n, x_rows, x_lev, x_base, xl):
     """Every row slot of the x-levels ``xl`` (:func:`x_level_slot`) of a source
     ``data`` (flat, rows of ``width`` texels of ``c_n`` channels)."""
