@@ -18,7 +18,7 @@ import pytest
 
 from lightprobe.envmap import EnvMap
 from lightprobe.errors import LightprobeError
-from lightprobe.kernels.resample import source_stats, x_levels
+from lightprobe.kernels.resample import source_stats
 from lightprobe.projections import Angular, Cube, LatLong, Octahedral, Paraboloid, Sphere
 from lightprobe.resample import resample
 
@@ -357,7 +357,6 @@ def test_single_tap_rows_are_the_operator(monkeypatch, src, n_src, dst, n_dst):
 
     key = rs._key(np.eye(3))
     args = (src, src.shape(n_src), dst, dst.shape(n_dst), key, rs.KMAX)
-    monkeypatch.setattr(rs, "X_LEVELS", 0)  # their own test is below
     compact = rs._build_plan(*args)
     monkeypatch.setattr(rs.kp, "single_taps", lambda *a: a[4].fill(-1))
     listed = rs._build_plan(*args)
@@ -369,98 +368,6 @@ def test_single_tap_rows_are_the_operator(monkeypatch, src, n_src, dst, n_dst):
         monkeypatch.setattr(rs, "plan", lambda *a, p=p: p)
         out.append(resample(data, src, dst, dst.shape(n_dst), preserve_energy=False))
     np.testing.assert_allclose(out[0], out[1], atol=2e-5)
-
-
-# --------------------------------------------------------------------------
-# X-levels: lat-long rows averaged along x, for footprints wide in longitude.
-
-
-def _x_level_plan(n_src=1024, n_dst=256):
-    from lightprobe import resample as rs
-
-    src, dst = LatLong(), Cube()
-    return rs.plan(src, src.shape(n_src), dst, dst.shape(n_dst)), src.shape(n_src), n_dst
-
-
-def test_x_level_taps_are_bilinear_taps_of_row_means():
-    """A texel that is one tap into an x-level is the bilinear tap, at its
-    fractions, of means of 2^b neighbours along a source row (the row wraps):
-    recomputed here in numpy from the plan's addresses.  They are most of the
-    +-Y faces, which read the polar rows."""
-    p, shape, n = _x_level_plan()
-    data = np.random.default_rng(5).random((*shape, 3), np.float32)
-    out = resample(data, LatLong(), Cube(), (6, n, n), preserve_energy=False).reshape(-1, 3)
-    n_src, width0 = shape[1] * shape[2], shape[2]
-    on = np.flatnonzero(p.corner >= n_src)
-    assert np.count_nonzero(np.isin(on // (n * n), [2, 3])) > 0.5 * 2 * n * n
-    q = p.corner[on].astype(np.int64) - n_src
-    level = np.searchsorted(p.x_base, q, side="right")
-    assert level.min() >= 1 and level.max() >= 3
-    rows = data[0].astype(np.float64)
-    for b in np.unique(level):
-        sel = level == b
-        k, width = 2**b, width0 >> b
-        r = q[sel] - p.x_base[b - 1]
-        ix, slot = r % (width + 1), r // (width + 1)
-        y = p.x_rows[p.x_lev[b - 1] + slot]
-        assert np.all(p.x_rows[p.x_lev[b - 1] + slot + 1] == y + 1)
-        means = rows.reshape(shape[1], width, k, 3).mean(axis=2)  # (H, width, 3)
-        gx, gy = (p.frac[on[sel]] / 65535.0).T[..., None]
-        x1 = (ix + 1) % width
-        want = (1 - gy) * ((1 - gx) * means[y, ix] + gx * means[y, x1]) + gy * (
-            (1 - gx) * means[y + 1, ix] + gx * means[y + 1, x1]
-        )
-        np.testing.assert_allclose(out[on[sel]], want, rtol=2e-6, atol=1e-7)
-
-
-def test_x_levels_only_where_rows_wrap_and_divide():
-    """Only a lat-long gets x-levels, as many as halve its width down to
-    X_MIN_WIDTH texels."""
-    from lightprobe import resample as rs
-
-    area = lambda proj, shape: rs._row_areas(proj.solid_angles(shape))  # noqa: E731
-    assert rs._x_levels(LatLong(), (1, 512, 1024), area(LatLong(), (1, 512, 1024))) == 3
-    assert rs._x_levels(LatLong(), (1, 500, 1000), area(LatLong(), (1, 500, 1000))) == 2
-    assert rs._x_levels(LatLong(), (1, 64, 128), area(LatLong(), (1, 64, 128))) == 0
-    for proj in (Cube(), Octahedral(), Sphere()):
-        shape = proj.shape(256)
-        assert rs._x_levels(proj, shape, area(proj, shape)) == 0
-
-
-def test_plan_columns_are_what_the_operator_delivers():
-    """The plan's c_j = Σ_i Ω_i W_ij, with x-level taps spread over the texels
-    they average: Σ_j c_j L_j equals Σ_i Ω_i (W L)_i for any L (float64 sums)."""
-    p, shape, n = _x_level_plan()
-    data = np.random.default_rng(6).random((*shape, 3), np.float32)
-    out = resample(data, LatLong(), Cube(), (6, n, n), preserve_energy=False)
-    delivered = np.einsum("fyxc,fyx->c", out.astype(np.float64), Cube().solid_angles((6, n, n)))
-    want = p.colw.astype(np.float64) @ data.reshape(-1, 3).astype(np.float64)
-    np.testing.assert_allclose(delivered, want, rtol=1e-6)
-
-
-def test_sun_by_the_pole_keeps_its_energy_and_place():
-    """A sun 72° up, on rows the +Y face reads through x-levels: its excess
-    goes into those levels too, so ∫ L dω is exact, the sun's cap keeps its
-    energy and the sky far from it is untouched."""
-    spot = unit([0.25, 0.95, 0.15])
-
-    def polar_sun(d):
-        ang = np.arccos(np.clip(d @ spot, -1, 1))
-        return background(d) + 65000.0 * np.exp(-0.5 * (ang / SPOT_SIGMA) ** 2)
-
-    p, shape, n = _x_level_plan()
-    env = EnvMap.from_function(polar_sun, LatLong(), 1024, supersample=8)
-    y_sun = np.unravel_index(np.argmax(env.faces[0, ..., 0]), shape[1:])[0]
-    assert y_sun in p.x_rows
-    out = env.to(Cube(), 256)
-    assert abs(out.integral()[0] / env.integral()[0] - 1) <= 1e-6
-    d = Cube().directions(out.shape)[0]
-    far = d @ spot < math.cos(math.radians(20))
-    assert np.median(rel_err(out.faces[..., 0][far], background(d[far]))) <= 1e-3
-    cap_in = env.directions() @ spot >= math.cos(math.radians(20))
-    e_in = np.sum(env.solid_angles() * env.faces[..., 0] * cap_in)
-    e_out = np.sum(out.solid_angles() * out.faces[..., 0] * ~far)
-    assert abs(e_out / e_in - 1) <= 1e-3
 
 
 # --------------------------------------------------------------------------
@@ -555,23 +462,6 @@ def test_source_stats_row_maxima_and_sums(c_n):
         axis=1,
     )
     np.testing.assert_allclose(sums, want, rtol=1e-5, atol=1e-5)
-
-
-@pytest.mark.parametrize("c_n", [3, 1])
-def test_x_levels_are_row_means(c_n):
-    """Level b of a row is the mean of 2^b neighbours, then a copy of its
-    first texel (the wrap), in slots per level."""
-    data = np.random.default_rng(4).random((6, 16, c_n)).astype(np.float32)
-    x_rows = np.array([1, 4, 2, 3, 4], np.int32)  # level 1: rows 1, 4; level 2: 2, 3, 4
-    x_lev, x_base = np.array([0, 2, 5]), np.array([0, 2 * 9, 2 * 9 + 3 * 5])
-    xl = np.full((int(x_base[-1]), c_n), np.nan, np.float32)
-    x_levels(data.ravel(), 16, c_n, x_rows, x_lev, x_base, xl)
-    for b, rows, base in ((1, [1, 4], 0), (2, [2, 3, 4], 18)):
-        n = 16 >> b
-        want = data[rows].reshape(len(rows), n, 2**b, c_n).mean(axis=2)
-        want = np.concatenate([want, want[:, :1]], axis=1)
-        got = xl[base : base + len(rows) * (n + 1)].reshape(len(rows), n + 1, c_n)
-        np.testing.assert_allclose(got, want, rtol=1e-6)
 
 
 def test_signed_zero_mean_map_is_not_rescaled():

@@ -58,7 +58,6 @@ from functools import lru_cache
 import numpy as np
 
 from . import plancache
-from .errors import LightprobeError
 from .kernels import plan as kp
 from .kernels import resample as kr
 from .projections import Projection
@@ -99,13 +98,11 @@ class Plan:
 
     Output texel ``t`` is one bilinear tap where ``corner[t] >= 0`` (most
     texels): the 2x2 block at flat source index ``corner[t]`` (row pitch the
-    source width) with fractions ``frac[t]``, 8 bytes instead of 32, or from
-    ``corner[t] >= N`` (the source's texel count) the block at ``corner[t] -
-    N`` of the x-levels (see
-    :func:`kernels.resample.apply_operator` and :func:`kernels.resample.x_levels`).
-    Otherwise it is row ``r = -1 - corner[t]`` of a CSR matrix:
-    ``Σ_k w[k] L[idx[k]]`` over ``ptr[r] <= k < ptr[r+1]``, ``idx`` flat
-    ``(f * H + y) * W + x`` source indices, sorted within a row.
+    source width) with fractions ``frac[t]``, 8 bytes instead of 32 (see
+    :func:`kernels.resample.apply_operator`).  Otherwise it is row
+    ``r = -1 - corner[t]`` of a CSR matrix: ``Σ_k w[k] L[idx[k]]`` over
+    ``ptr[r] <= k < ptr[r+1]``, ``idx`` flat ``(f * H + y) * W + x`` source
+    indices, sorted within a row.
     """
 
     ptr: np.ndarray  # (R + 1,) int32 (int64 from 2^31 entries on): the R CSR rows
@@ -115,9 +112,6 @@ class Plan:
     frac: np.ndarray  # (T, 2) uint16 its fractions gx, gy in units of 1 / FRAC_ONE
     src_area: np.ndarray  # (A, 1 or W) float32 Ω of source row r in src_area[r % A]
     colw: np.ndarray  # (N,) float32 c_j = Σ_i Ω_i W_ij: the energy W delivers of texel j
-    x_rows: np.ndarray  # (S,) int32 the source rows of x-level b in x_rows[x_lev[b-1]:x_lev[b]]
-    x_lev: np.ndarray  # (B + 1,) int64 where each x-level's rows start in x_rows
-    x_base: np.ndarray  # (B + 1,) int64 where each x-level's texels start
     full: bool  # both projections cover the whole sphere (solid angles sum to 4π)
 
 
@@ -236,18 +230,7 @@ def level_tables(src_shape):
     return lw, lh, offsets
 
 
-_PLAN_ARRAYS = (
-    "ptr",
-    "idx",
-    "w",
-    "corner",
-    "frac",
-    "src_area",
-    "colw",
-    "x_rows",
-    "x_lev",
-    "x_base",
-)
+_PLAN_ARRAYS = ("ptr", "idx", "w", "corner", "frac", "src_area", "colw")
 
 
 @lru_cache(maxsize=8)
@@ -264,96 +247,38 @@ def _plan(src, src_shape, dst, dst_shape, mkey, kmax) -> Plan:
 
 def _build_plan(src, src_shape, dst, dst_shape, mkey, kmax) -> Plan:
     """Footprints and sample grids per output texel, then each texel's taps
-    expanded through the pyramid and the seams into level-0 source texels,
-    but for the texels that are one tap into an x-level."""
+    expanded through the pyramid and the seams into level-0 source texels."""
     m = np.frombuffer(mkey, np.float64).reshape(3, 3).copy()
     n_tex = int(np.prod(dst_shape))
     nlev = max_levels(src_shape)
     lw, lh, offsets = level_tables(src_shape)
     sg, dg = grid(src, src_shape), grid(dst, dst_shape)
     dst_area = np.ascontiguousarray(dst.solid_angles(dst_shape).ravel())
-    src_area = src.solid_angles(src_shape)
-    area = _row_areas(src_area).astype(np.float32)
     lev, nx, ny, cnt = (np.zeros(n_tex, np.int32) for _ in range(4))
-    xtap = np.zeros((n_tex, 5), np.float32)
-    n_x = _x_levels(src, src_shape, area)
     kp.sample_counts(
-        sg, dg, m, dst_area, 4, float(kmax), float(_NMAX), _SLACK, nlev, n_x,
-        lev, nx, ny, cnt, xtap,
-    )  # fmt: skip
-    on_x = xtap[:, 0] > 0
+        sg, dg, m, dst_area, 4, float(kmax), float(_NMAX), _SLACK, nlev, lev, nx, ny, cnt
+    )
     levels = int(lev[cnt > 0].max(initial=0)) + 1
     lay = source_layout(src, src_shape, levels)
     redirect = np.arange(lay.total, dtype=np.int32)
     for dst_i, src_i in lay.fills:
         redirect[dst_i] = src_i
     args = (sg, dg, m, lev, nx, ny, lw, lh, offsets, redirect, lay.weight, lay.area)
-    op = _operator(args, np.where(on_x, 0, cnt), lev)
-    x_rows, x_lev, x_base, x_corner = _x_taps(xtap[on_x], src_shape)
-    ptr, idx, w, corner, frac = _single_taps(*op, src_shape[2], on_x, x_corner, xtap[on_x, 3:])
+    ptr, idx, w, corner, frac = _single_taps(*_operator(args, cnt, lev), src_shape[2])
+    src_area = src.solid_angles(src_shape)
     full = all(abs(float(np.sum(a)) - 4 * np.pi) < 1e-6 for a in (src_area, dst_area))
-    x_levels = (x_rows, x_lev, x_base)
-    colw = kr.column_sums(
-        ptr, idx, w, corner, frac, src_shape[2], dst_area, src_area.size, *x_levels
-    )
-    return Plan(ptr, idx, w, corner, frac, area, colw.astype(np.float32), *x_levels, full)
+    colw = kr.column_sums(ptr, idx, w, corner, frac, src_shape[2], dst_area, src_area.size)
+    area = _row_areas(src_area).astype(np.float32)
+    return Plan(ptr, idx, w, corner, frac, area, colw.astype(np.float32), full)
 
 
-#: Most x-levels a source gets (level b averages 2^b texels along a row).
-X_LEVELS = 10
-#: Fewest texels a row keeps at an x-level.  A level's box spans
-#: ``360° / width`` of longitude, and by the poles, where the coarse levels are
-#: used, that blurs more than a cube texel's footprint there: 1 + 0.3 x on a
-#: 1024 lat-long to a 256 cube is off by 1.2e-4 at the +-Y face centres with 32
-#: texels a row, 2.9e-5 with 64, 5e-7 with 128 (6e-6 elsewhere on the cube).
-X_MIN_WIDTH = 128
-
-
-def _x_levels(src: Projection, shape, area: np.ndarray) -> int:
-    """How many x-levels ``src`` at ``shape`` may use: a lat-long, whose rows
-    wrap and whose texels have one solid angle per row, while ``2^b`` divides
-    its width and leaves ``X_MIN_WIDTH`` texels; 0 for any other source."""
-    f, _, w = shape
-    if not (src.periodic_u and f == 1 and area.shape[1] == 1):
-        return 0
-    b = 0
-    while b < X_LEVELS and w % (2 ** (b + 1)) == 0 and w >> (b + 1) >= X_MIN_WIDTH:
-        b += 1
-    return b
-
-
-def _x_taps(xtap: np.ndarray, shape):
-    """The x-levels that the taps ``xtap (n, 5)`` = ``(b, ix, iy, gx, gy)`` read
-    (:func:`kernels.resample.x_levels`: per level, the source rows that a tap's
-    block touches) and the taps' flat indices, past the source's texels."""
-    f, h, w = shape
-    b, ix, iy = (xtap[:, k].astype(np.int64) for k in range(3))
-    top = int(b.max(initial=0))
-    rows = [np.unique(np.concatenate([iy[b == k], iy[b == k] + 1])) for k in range(1, top + 1)]
-    x_lev = np.concatenate([[0], np.cumsum([r.size for r in rows], dtype=np.int64)])
-    sizes = [r.size * ((w >> k) + 1) for k, r in enumerate(rows, 1)]
-    x_base = np.concatenate([[0], np.cumsum(sizes, dtype=np.int64)])
-    corner = np.zeros(b.size, np.int64)
-    for k, r in enumerate(rows, 1):
-        on = b == k
-        corner[on] = x_base[k - 1] + np.searchsorted(r, iy[on]) * ((w >> k) + 1) + ix[on]
-    corner += f * h * w
-    if corner.size and corner.max() >= 2**31:
-        raise LightprobeError(f"a {shape} source is too large for this plan's 32-bit indices")
-    x_rows = np.concatenate([np.zeros(0, np.int64), *rows]).astype(np.int32)
-    return x_rows, x_lev, x_base, corner.astype(np.int32)
-
-
-def _single_taps(ptr, idx, w, pitch, on_x, x_corner, x_frac):
+def _single_taps(ptr, idx, w, pitch):
     """The operator's single-bilinear-tap rows as ``corner, frac``
-    (:func:`kernels.plan.single_taps`), the x-level taps (texels ``on_x``, whose
-    rows are empty) likewise, and the other rows left in a CSR matrix
-    ``ptr, idx, w`` of their own, row ``r`` for ``corner = -1 - r``."""
+    (:func:`kernels.plan.single_taps`) and the other rows left in a CSR
+    matrix ``ptr, idx, w`` of their own, row ``r`` for ``corner = -1 - r``."""
     corner = np.empty(ptr.size - 1, np.int32)
     frac = np.zeros((ptr.size - 1, 2), np.uint16)
     kp.single_taps(ptr, idx, w, pitch, corner, frac)
-    corner[on_x] = x_corner
-    frac[on_x] = np.rint(np.clip(x_frac, 0.0, 1.0) * kr.FRAC_ONE).astype(np.uint16)
     csr = corner < 0
     corner[csr] = -1 - np.arange(np.count_nonzero(csr))
     keep = np.repeat(csr, np.diff(ptr))
@@ -462,12 +387,8 @@ def resample(
     flat = data.reshape(-1, c_n)
     spk, delta = np.empty(0, np.int64), np.empty((0, c_n), np.float32)
     scale = np.ones(c_n, np.float32)
-    x_levels = (p.x_rows, p.x_lev, p.x_base)
-    xl = np.empty((int(p.x_base[-1]), c_n), np.float32)
-    if preserve_energy and p.full:  # the statistics, with the x-levels made alongside
-        sums, top = kr.source_pass(
-            flat.ravel(), p.src_area, p.colw, src_shape[2], c_n, *x_levels, xl
-        )
+    if preserve_energy and p.full:
+        sums, top = kr.source_stats(flat.ravel(), p.src_area, p.colw, src_shape[2], c_n)
         e_in, e_abs, e_w = sums.sum(axis=0)
         limit = (_SPIKE * e_abs / (4 * np.pi)).astype(np.float32)
         rows = np.nonzero(np.any(top > limit, axis=1))[0]
@@ -483,15 +404,10 @@ def resample(
         # where the total is positive and not a cancellation (a signed map).
         ok = (e_in > _CANCEL * e_abs) & (e_w > 0)
         scale = np.where(ok, e_in / np.where(ok, e_w, 1.0), 1.0).astype(np.float32)
-    elif p.x_rows.size:
-        kr.x_levels(flat.ravel(), src_shape[2], c_n, *x_levels, xl)
-    if spk.size and p.x_rows.size:
-        kr.x_level_spikes(xl, src_shape[2], *x_levels, spk, delta)
     out = np.empty((p.corner.size, c_n), np.float32)
     kr.apply_operator(
-        p.ptr, p.idx, p.w, p.corner, p.frac, src_shape[2], flat, xl, p.x_base,
-        spk, delta, scale, out,
-    )  # fmt: skip
+        p.ptr, p.idx, p.w, p.corner, p.frac, src_shape[2], flat, spk, delta, scale, out
+    )
     return out.reshape(*dst_shape, c_n)
 
 

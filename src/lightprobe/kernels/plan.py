@@ -115,8 +115,7 @@ def _edge(kind, basis, rx, ry, h, w, face, x, y, ox, oy):
 @nb.njit(cache=True)
 def footprint(src, dst, m, face, x, y):
     """Extent of output texel ``(face, x, y)`` in source pixels along the output's
-    x and y, the thinnest width of its footprint (all in level-0 texels), and
-    the two edge vectors ``(a0, b0), (a1, b1)`` in source pixels.
+    x and y, and the thinnest width of its footprint (all in level-0 texels).
 
     The texel's edge vectors ``t`` (in the source frame) are written in the
     source's pixel axes ``e = ∂d/∂x, ∂d/∂y`` by least squares.
@@ -146,42 +145,27 @@ def footprint(src, dst, m, face, x, y):
     len_y = min(max(max(abs(a1), abs(b1)), 1e-6), cap)
     longest = max(math.hypot(a0, b0), math.hypot(a1, b1), 1e-12)
     minor = min(max(abs(a0 * b1 - a1 * b0) / longest, 1e-6), cap)
-    return len_x, len_y, minor, a0, b0, a1, b1
+    return len_x, len_y, minor
 
 
 @nb.njit(parallel=True, cache=True)
-def sample_counts(
-    src, dst, m, dst_area, rim_min, kmax, nmax, slack, nlev, xlev, lev, nx, ny, cnt, xtap
-):
-    """Pass 1: level, sample grid and number of valid samples of every output texel.
-
-    With ``xlev > 0`` (a source with x-levels, see :mod:`lightprobe.resample`),
-    a texel that needs several samples at level 0 but fits one bilinear tap
-    at x-level ``b <= xlev`` (its footprint ``2^b`` times narrower in x) takes
-    that tap: ``xtap[t] = (b, ix, iy, gx, gy)`` with ``ix`` at level ``b``,
-    ``iy`` a level-0 row (``0 <= iy < H - 1``) and the fractions, as float32;
-    ``xtap[t, 0] = 0`` for every other texel.
-    """
+def sample_counts(src, dst, m, dst_area, rim_min, kmax, nmax, slack, nlev, lev, nx, ny, cnt):
+    """Pass 1: level, sample grid and number of valid samples of every output texel."""
     dk, db, drx, dry, _, dh, dw = dst
     has_rim = dk == SPHERE or dk == ANGULAR or dk == PARABOLOID
     for t in nb.prange(dst_area.size):
         cnt[t] = 0
-        xtap[t, 0] = 0.0
         if dst_area[t] <= 0.0:
             continue
         face, y, x = t // (dh * dw), (t // dw) % dh, t % dw
-        len_x, len_y, minor, a0, b0, a1, b1 = footprint(src, dst, m, face, float(x), float(y))
+        len_x, len_y, minor = footprint(src, dst, m, face, float(x), float(y))
         lv = max(math.log2(minor / kmax), 0.5 * math.log2(len_x * len_y / nmax))
         lv = min(max(math.ceil(lv - 1e-9), 0.0), nlev - 1.0)
         scale = 2.0**lv
         kx = int(min(max(math.ceil(len_x / scale - slack), 1.0), nmax))
         ky = int(min(max(math.ceil(len_y / scale - slack), 1.0), nmax))
-        inside = direction_at(dk, db, drx, dry, dh, dw, face, float(x), float(y))[3]
-        if not inside:
+        if not direction_at(dk, db, drx, dry, dh, dw, face, float(x), float(y))[3]:
             kx, ky = max(kx, rim_min), max(ky, rim_min)  # the rim crosses it
-        elif lv == 0.0 and kx * ky > 1 and xlev > 0:
-            if _x_level_tap(src, dst, m, t, a0, b0, a1, b1, slack, xlev, xtap):
-                kx = ky = 1
         if not has_rim:
             n = kx * ky
         else:
@@ -193,33 +177,6 @@ def sample_counts(
                     n += direction_at(dk, db, drx, dry, dh, dw, face, sx, sy)[3]
         lev[t], nx[t], ny[t] = int(lv), kx, ky
         cnt[t] = max(n, 1)  # none inside the disc: one sample at the nearest point inside
-
-
-@nb.njit(cache=True, inline="always")
-def _x_level_tap(src, dst, m, t, a0, b0, a1, b1, slack, xlev, xtap):
-    """The coarsest-needed x-level at which texel ``t`` (edge vectors ``(a0, b0),
-    (a1, b1)`` in level-0 source pixels) is one bilinear tap, into ``xtap[t]``
-    (see :func:`sample_counts`); False when none up to ``xlev`` is, or when
-    the tap's 2x2 block would leave the source's rows."""
-    sk, sb, srx, sry, _, sh, sw = src
-    for b in range(1, xlev + 1):
-        s = float(1 << b)
-        if max(abs(a0) / s, abs(b0)) > 1.0 + slack or max(abs(a1) / s, abs(b1)) > 1.0 + slack:
-            continue
-        ox, oy, oz, _ = texel_direction(dst, t)
-        qx, qy, qz = rotate(m, ox, oy, oz)
-        _, u, v = to_uv(sk, sb, qx, qy, qz)
-        gx = (to_index(u, sw, srx) + 0.5) / s - 0.5
-        py = to_index(v, sh, sry)
-        ix, iy = math.floor(gx), math.floor(py)
-        if iy < 0 or iy + 1 > sh - 1:
-            return False
-        if ix < 0:  # the block's right texel is column 0, the level's wrap pad
-            ix += sw >> b
-        xtap[t, 0], xtap[t, 1], xtap[t, 2] = b, ix, iy
-        xtap[t, 3], xtap[t, 4] = gx - math.floor(gx), py - iy
-        return True
-    return False
 
 
 @nb.njit(cache=True)

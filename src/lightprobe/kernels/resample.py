@@ -255,27 +255,13 @@ def corner_weights(frac, t):
 
 
 @nb.njit(cache=True)
-def column_sums(ptr, idx, w, corner, frac, pitch, g, n_src, x_rows, x_lev, x_base):
-    """``c = Wᵀ g`` for the sparse operator of a plan (see :func:`apply_operator`), float64.
-
-    A tap into the x-levels (``corner >= n_src``) is spread over the level-0
-    texels that its block's texels average (:func:`x_level_slot`).
-    """
+def column_sums(ptr, idx, w, corner, frac, pitch, g, n_src):
+    """``c = Wᵀ g`` for the sparse operator of a plan (see :func:`apply_operator`), float64."""
     c = np.zeros(n_src)
     for t in range(corner.size):
         gt = g[t]
         j = corner[t]
-        if j >= n_src:
-            w0, w1, w2, w3 = corner_weights(frac, t)
-            b, xp = x_level_of(j - n_src, pitch, x_base)
-            r = j - n_src - x_base[b - 1]
-            ix, s = r % xp, x_lev[b - 1] + r // xp
-            ix1 = ix + 1 if ix + 1 < xp - 1 else 0  # the pad repeats column 0
-            for xq, sq, wq in ((ix, s, w0), (ix1, s, w1), (ix, s + 1, w2), (ix1, s + 1, w3)):
-                k0 = x_rows[sq] * pitch + (xq << b)
-                for k in range(k0, k0 + (1 << b)):
-                    c[k] += gt * wq / (1 << b)
-        elif j >= 0:
+        if j >= 0:
             w0, w1, w2, w3 = corner_weights(frac, t)
             c[j] += gt * w0
             c[j + 1] += gt * w1
@@ -285,114 +271,6 @@ def column_sums(ptr, idx, w, corner, frac, pitch, g, n_src, x_rows, x_lev, x_bas
             for k in range(ptr[-1 - j], ptr[-j]):
                 c[idx[k]] += gt * w[k]
     return c
-
-
-@nb.njit(cache=True, inline="always")
-def x_level_of(q, width, x_base):
-    """The x-level ``b`` of flat x-level texel ``q`` and that level's row pitch.
-
-    Counted without a branch: neighbouring texels of a cube's pole face lie
-    on rings of different levels, and a mispredicted loop exit per texel
-    cost more than the tap.
-    """
-    b = 1
-    for k in range(1, x_base.size - 1):
-        b += q >= x_base[k]
-    return b, (width >> b) + 1
-
-
-@nb.njit(parallel=True, cache=True)
-def source_pass(data, area, colw, width, c_n, x_rows, x_lev, x_base, xl):
-    """:func:`source_stats` on one thread while the other makes the x-levels
-    (:func:`x_level_slot`): the statistics' loop vectorises only as a serial
-    function of its own, and both read the source from memory (2k lat-long
-    to a 512 cube: 3.9 ms, against 4.9 ms one after the other)."""
-    rows = data.size // (width * c_n)
-    sums, top = np.empty((rows, 3, c_n)), np.empty((rows, c_n), np.float32)
-    for task in nb.prange(2):
-        if task == 0:
-            s, t = source_stats(data, area, colw, width, c_n)
-            sums[:], top[:] = s, t
-        else:
-            for k in range(x_rows.size):
-                x_level_slot(data, width, c_n, k, x_rows, x_lev, x_base, xl)
-    return sums, top
-
-
-@nb.njit(parallel=True, cache=True)
-def x_levels(data, width, c_n, x_rows, x_lev, x_base, xl):
-    """Every row slot of the x-levels ``xl`` (:func:`x_level_slot`) of a source
-    ``data`` (flat, rows of ``width`` texels of ``c_n`` channels)."""
-    for s in nb.prange(x_rows.size):
-        x_level_slot(data, width, c_n, s, x_rows, x_lev, x_base, xl)
-
-
-@nb.njit(cache=True, fastmath=_FAST, inline="always")
-def x_level_slot(data, width, c_n, s, x_rows, x_lev, x_base, xl):
-    """Row slot ``s`` of the x-levels ``xl`` of a source ``data`` (flat, rows of
-    ``width`` texels of one solid angle each: a lat-long).  Level ``b`` of a
-    row averages ``2^b`` neighbours along it, so a footprint ``2^b`` texels
-    wide and one high is one bilinear tap there.
-
-    Level ``b`` holds source rows ``x_rows[x_lev[b-1]:x_lev[b]]`` (sorted);
-    its row slot ``s`` starts at texel ``x_base[b-1] + s (width / 2^b + 1)``
-    of ``xl``: the level's ``width / 2^b`` texels and one more, a copy of the
-    first (the rows wrap), so a bilinear block never leaves the row.
-    """
-    dst = xl.reshape(-1)
-    b = 1
-    while x_lev[b] <= s:
-        b += 1
-    n = width >> b
-    o = (x_base[b - 1] + (s - x_lev[b - 1]) * (n + 1)) * c_n
-    r = x_rows[s] * width * c_n
-    # Halve the row b times, a pair of texels at a time: the last pass
-    # writes the level, the ones before it two scratch rows in turn.
-    half = (width // 2) * c_n
-    odd, even = np.empty(half, np.float32), np.empty(half, np.float32)
-    for lv in range(1, b + 1):
-        m = (width >> lv) * c_n
-        src = data[r : r + 2 * m] if lv == 1 else (even[: 2 * m] if lv % 2 else odd[: 2 * m])
-        into = dst[o : o + m] if lv == b else (odd[:m] if lv % 2 else even[:m])
-        _halve(src, into, c_n)
-    for c in range(c_n):
-        dst[o + n * c_n + c] = dst[o + c]
-
-
-@nb.njit(cache=True, inline="always", fastmath=_FAST)
-def _halve(src, dst, c_n):
-    """``dst[i] = (src[2i] + src[2i + 1]) / 2`` for the texels (``c_n`` channels,
-    flat) of ``dst``; RGB spelt out, so that it vectorises."""
-    h = np.float32(0.5)
-    if c_n == 3:
-        for i in range(dst.size // 3):
-            dst[3 * i] = h * (src[6 * i] + src[6 * i + 3])
-            dst[3 * i + 1] = h * (src[6 * i + 1] + src[6 * i + 4])
-            dst[3 * i + 2] = h * (src[6 * i + 2] + src[6 * i + 5])
-        return
-    for i in range(dst.size // c_n):
-        for c in range(c_n):
-            dst[i * c_n + c] = h * (src[2 * i * c_n + c] + src[(2 * i + 1) * c_n + c])
-
-
-@nb.njit(cache=True)
-def x_level_spikes(out, width, x_rows, x_lev, x_base, spk, delta):
-    """Add the bright texels' ``δ`` (source texels ``spk``) to the x-levels in
-    ``out`` as :func:`x_level_slot` would have averaged it in, pads included."""
-    for k in range(spk.size):
-        y, x = spk[k] // width, spk[k] % width
-        for b in range(1, x_lev.size):
-            rows = x_rows[x_lev[b - 1] : x_lev[b]]
-            s = np.searchsorted(rows, y)
-            if s >= rows.size or rows[s] != y:
-                continue
-            n = width >> b
-            o = x_base[b - 1] + s * (n + 1)
-            for c in range(out.shape[1]):
-                v = delta[k, c] / (1 << b)
-                out[o + (x >> b), c] += v
-                if x >> b == 0:
-                    out[o + n, c] += v
 
 
 @intrinsic
@@ -420,63 +298,55 @@ def _prefetch(typingctx, array, row):
     return types.void(array, row), codegen
 
 
-#: How many output texels ahead :func:`apply_operator` asks for a single tap's
-#: source rows.  The cube faces that read polar rows sweep across many rows,
-#: and without it each tap waited for its memory (2k lat-long to a 512 cube:
-#: 14 -> 11 ms on one thread).
+#: How many output texels ahead :func:`apply_operator` asks for a row's source
+#: texels.  A cube face that reads polar rows sweeps across many of them, and
+#: without it each tap waited for its memory.
 _AHEAD = 32
 
 
 @nb.njit(parallel=True, cache=True, fastmath=_FAST)
-def apply_operator(ptr, idx, w, corner, frac, pitch, data, xl, x_base, spk, delta, scale, out):
+def apply_operator(ptr, idx, w, corner, frac, pitch, data, spk, delta, scale, out):
     """``out = scale * W (data + δ)`` for the sparse operator ``W`` of a plan.
 
     Row ``t`` is one bilinear tap where ``j = corner[t] >= 0``: the 2x2 block
     of source texels ``j, j + 1, j + pitch, j + pitch + 1`` with the weights
-    of :func:`corner_weights`, or, from ``j >= N`` (the source's texel count),
-    the block at ``j - N`` of the x-levels ``xl`` (:func:`x_level_slot`, which
-    start at ``x_base``; they already hold ``δ``).  Otherwise it is row ``r = -1 - j``
-    of the CSR part: ``w[k]`` at source texels ``idx[k]``,
-    ``ptr[r] <= k < ptr[r+1]``, sorted by index.
+    of :func:`corner_weights`.  Otherwise it is row ``r = -1 - j`` of the CSR
+    part: ``w[k]`` at source texels ``idx[k]``, ``ptr[r] <= k < ptr[r+1]``,
+    sorted by index.
     ``δ`` is non-zero only at the sorted source texels ``spk`` (``delta`` per
-    channel); a row whose index range holds none of them skips the lookup,
-    in a second pass that runs only when there are bright texels.
+    channel); a row whose index range holds none of them skips the lookup.
+    That is a second pass, run only when there are bright texels: inside
+    the first, its code alone made every row slower (2k lat-long to a 512
+    cube: 26 -> 15 ms on one thread with the prefetch).
     """
-    n_src = data.shape[0]
     for t in nb.prange(corner.size):
         if t + _AHEAD < corner.size:
-            _prefetch_tap(corner[t + _AHEAD], pitch, data, xl, x_base)
+            _prefetch_row(ptr, idx, corner[t + _AHEAD], pitch, data)
+        j = corner[t]
         if data.shape[1] == 3:  # RGB: scalar sums, one write per texel
-            j = corner[t]
-            if j >= n_src:
-                s0, s1, s2 = _tap_rgb(
-                    xl, j - n_src, x_level_of(j - n_src, pitch, x_base)[1], frac, t
-                )
-            elif j >= 0:
+            if j >= 0:
                 s0, s1, s2 = _tap_rgb(data, j, pitch, frac, t)
             else:
                 s0, s1, s2 = _csr_rgb(ptr, idx, w, data, -1 - j)
             out[t, 0], out[t, 1], out[t, 2] = s0 * scale[0], s1 * scale[1], s2 * scale[2]
         else:
             for c in range(data.shape[1]):
-                out[t, c] = _row_channel(ptr, idx, w, corner, frac, pitch, data, xl, x_base, t, c)
-                out[t, c] *= scale[c]
+                out[t, c] = _row_channel(ptr, idx, w, corner, frac, pitch, data, t, c) * scale[c]
     if spk.size:
         for t in nb.prange(corner.size):
-            if corner[t] < n_src:
-                _row_spikes(ptr, idx, w, corner, frac, pitch, spk, delta, scale, t, out)
+            _row_spikes(ptr, idx, w, corner, frac, pitch, spk, delta, scale, t, out)
 
 
 @nb.njit(cache=True, inline="always")
-def _prefetch_tap(j, pitch, data, xl, x_base):
-    """Prefetch both rows of single-tap corner ``j`` (of :func:`apply_operator`)."""
-    n_src = data.shape[0]
-    if j >= n_src:
-        _prefetch(xl, j - n_src)
-        _prefetch(xl, j - n_src + x_level_of(j - n_src, pitch, x_base)[1])
-    elif j >= 0:
+def _prefetch_row(ptr, idx, j, pitch, data):
+    """Prefetch the source texels of the row whose ``corner`` is ``j``: both rows
+    of a single tap's block, or the first and last texels of a CSR row."""
+    if j >= 0:
         _prefetch(data, j)
         _prefetch(data, j + pitch)
+    else:  # its first and last texels: the rows its entries lie on
+        _prefetch(data, idx[ptr[-1 - j]])
+        _prefetch(data, idx[ptr[-j] - 1])
 
 
 @nb.njit(cache=True, inline="always")
@@ -503,16 +373,17 @@ def _csr_rgb(ptr, idx, w, data, r):
 
 
 @nb.njit(cache=True, inline="always")
-def _row_channel(ptr, idx, w, corner, frac, pitch, data, xl, x_base, t, c):
+def _row_channel(ptr, idx, w, corner, frac, pitch, data, t, c):
     """Row ``t`` of :func:`apply_operator` applied to channel ``c`` of ``data``, unscaled."""
     j = corner[t]
     if j >= 0:
-        src, p = data, pitch
-        if j >= data.shape[0]:
-            j -= data.shape[0]
-            src, p = xl, x_level_of(j, pitch, x_base)[1]
         w0, w1, w2, w3 = corner_weights(frac, t)
-        return w0 * src[j, c] + w1 * src[j + 1, c] + w2 * src[j + p, c] + w3 * src[j + p + 1, c]
+        return (
+            w0 * data[j, c]
+            + w1 * data[j + 1, c]
+            + w2 * data[j + pitch, c]
+            + w3 * data[j + pitch + 1, c]
+        )
     v = np.float32(0.0)
     for k in range(ptr[-1 - j], ptr[-j]):
         v += w[k] * data[idx[k], c]
