@@ -388,7 +388,9 @@ def resample(
     spk, delta = np.empty(0, np.int64), np.empty((0, c_n), np.float32)
     scale = np.ones(c_n, np.float32)
     if preserve_energy and p.full:
-        sums, top = kr.source_stats(flat.ravel(), p.src_area, p.colw, src_shape[2], c_n)
+        sums, top = kr.source_stats(
+            flat.ravel(), p.src_area, p.colw, src_shape[2], c_n, kr.threads()
+        )
         e_in, e_abs, e_w = sums.sum(axis=0)
         limit = (_SPIKE * e_abs / (4 * np.pi)).astype(np.float32)
         rows = np.nonzero(np.any(top > limit, axis=1))[0]

@@ -137,8 +137,13 @@ def apply_plan(values, weight, starts, base, stride, fx, fy, out, all_valid=Fals
 _FAST = {"reassoc", "contract", "nsz", "arcp"}
 
 
-@nb.njit(cache=True, fastmath=_FAST)
-def source_stats(data, area, colw, width, c_n):
+def threads() -> int:
+    """How many threads numba's parallel kernels run on now."""
+    return nb.get_num_threads()
+
+
+@nb.njit(parallel=True, cache=True)
+def source_stats(data, area, colw, width, c_n, bands=1):
     """Per source row of ``width`` texels and channel: ``Σ Ω L``, ``Σ Ω |L|``
     and ``Σ c L`` as ``(rows, 3, C)`` float64 (summed within a row in float32
     for RGB: relative error ~1e-6, far inside the 1e-4 budget), and ``max L``
@@ -153,16 +158,31 @@ def source_stats(data, area, colw, width, c_n):
     int32, which order like the floats from 0 up: it is exact where the
     maximum is ``>= 0`` (the only case a positive threshold cares about), some
     negative value where every ``L`` is, and it vectorises where a float
-    maximum does not.  The loop is serial: as a ``prange`` it does not
-    vectorise either, and one thread then runs at the memory's speed
-    (2k lat-long: 1.3 ms, against 2.3 ms on 2 threads and 11 ms before).
+    maximum does not.
+
+    The rows go in ``bands`` (one per thread), each a serial call: a
+    ``prange`` over the rows themselves does not vectorise (2k lat-long,
+    the source coming from memory: 3.8 ms in one band, 2.1-2.8 ms in two).
     """
+    rows = data.size // (width * c_n)
+    sums = np.empty((rows, 3, c_n))
+    top = np.empty((rows, c_n), np.float32)
+    for k in nb.prange(bands):
+        r0, r1 = rows * k // bands, rows * (k + 1) // bands
+        d, g = data[r0 * width * c_n : r1 * width * c_n], colw[r0 * width : r1 * width]
+        sums[r0:r1], top[r0:r1] = _stats_band(d, area, g, width, c_n, r0)
+    return sums, top
+
+
+@nb.njit(cache=True, fastmath=_FAST)
+def _stats_band(data, area, colw, width, c_n, row0):
+    """:func:`source_stats` of the rows in ``data``, the first of them source row ``row0``."""
     rows = data.size // (width * c_n)
     bits = data.view(np.int32)
     sums = np.empty((rows, 3, c_n))
     top = np.empty((rows, c_n), np.int32)
     for r in range(rows):
-        ar = area[r % area.shape[0]]
+        ar = area[(row0 + r) % area.shape[0]]
         step = 1 if ar.size > 1 else 0
         if c_n == 3:  # scalar float32 sums within a row: they vectorise (2x)
             _row_stats3(data, bits, ar, step, colw, r * width, width, sums[r], top[r])
