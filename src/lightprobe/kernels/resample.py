@@ -364,7 +364,7 @@ def _prefetch_row(ptr, idx, j, pitch, data):
     if j >= 0:
         _prefetch(data, j)
         _prefetch(data, j + pitch)
-    else:  # its first and last texels: the rows its entries lie on
+    elif ptr[-j] > ptr[-1 - j]:  # its first and last texels: the rows its entries lie on
         _prefetch(data, idx[ptr[-1 - j]])
         _prefetch(data, idx[ptr[-j] - 1])
 
