@@ -464,6 +464,23 @@ def test_source_stats_row_maxima_and_sums(c_n):
     np.testing.assert_allclose(sums, want, rtol=1e-5, atol=1e-5)
 
 
+@pytest.mark.parametrize("bands", [2, 3, 5])
+def test_source_stats_in_bands_is_one_band(bands):
+    """Rows split into bands (one per thread) give the one-band result, with each
+    band's rows still reading their own solid angles (a table of 4 rows that
+    repeats over 10)."""
+    rng = np.random.default_rng(7)
+    data = rng.random((10, 6, 3)).astype(np.float32)
+    area = rng.random((4, 6)).astype(np.float32)
+    colw = rng.random(60).astype(np.float32)
+    one = source_stats(data.ravel(), area, colw, 6, 3)
+    split = source_stats(data.ravel(), area, colw, 6, 3, bands)
+    for a, b in zip(one, split, strict=True):
+        np.testing.assert_array_equal(a, b)
+    want = np.sum(area[np.arange(10) % 4] * data[..., 0], axis=1)
+    np.testing.assert_allclose(split[0][:, 0, 0], want, rtol=1e-6)
+
+
 def test_signed_zero_mean_map_is_not_rescaled():
     """A signed map whose integral is ~0 (a direction encoding, not radiance) has no
     meaningful energy ratio: the default must then equal the filter alone."""
