@@ -60,6 +60,7 @@ import numpy as np
 from . import plancache
 from .kernels import plan as kp
 from .kernels import resample as kr
+from .kernels import thread_count
 from .projections import Projection
 
 #: Most samples along the short axis of an output texel's footprint before a
@@ -389,7 +390,7 @@ def resample(
     scale = np.ones(c_n, np.float32)
     if preserve_energy and p.full:
         sums, top = kr.source_stats(
-            flat.ravel(), p.src_area, p.colw, src_shape[2], c_n, kr.threads()
+            flat.ravel(), p.src_area, p.colw, src_shape[2], c_n, thread_count()
         )
         e_in, e_abs, e_w = sums.sum(axis=0)
         limit = (_SPIKE * e_abs / (4 * np.pi)).astype(np.float32)

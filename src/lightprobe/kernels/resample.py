@@ -137,11 +137,6 @@ def apply_plan(values, weight, starts, base, stride, fx, fy, out, all_valid=Fals
 _FAST = {"reassoc", "contract", "nsz", "arcp"}
 
 
-def threads() -> int:
-    """How many threads numba's parallel kernels run on now."""
-    return nb.get_num_threads()
-
-
 @nb.njit(parallel=True, cache=True)
 def source_stats(data, area, colw, width, c_n, bands=1):
     """Per source row of ``width`` texels and channel: ``Σ Ω L``, ``Σ Ω |L|``

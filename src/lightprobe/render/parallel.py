@@ -1,7 +1,7 @@
 """Serial GIL-free kernels run over chunks of an index range in threads.
 
 The renderer's per-frame kernels are serial numba functions of a range
-``lo:hi`` (``nogil``), run here in a pool of ``numba.get_num_threads()``
+``lo:hi`` (``nogil``), run here in a pool of :func:`~lightprobe.kernels.thread_count`
 threads rather than as ``prange`` loops: with numba's default OpenMP layer a
 parallel region waits at its end for every thread, spinning, and on a shared
 machine a thread the OS has preempted holds the region for a whole time
@@ -15,8 +15,9 @@ from __future__ import annotations
 from concurrent.futures import ThreadPoolExecutor
 from functools import lru_cache
 
-import numba as nb
 import numpy as np
+
+from ..kernels import thread_count
 
 #: Chunks per thread (how finely the work is balanced).
 CHUNKS_PER_THREAD = 4
@@ -30,7 +31,7 @@ def _pool(workers: int) -> ThreadPoolExecutor:
 def threads(kernel, n: int, *args, grain: int = 256) -> None:
     """Run ``kernel(lo, hi, *args)`` over ``[0, n)`` in chunks of at least
     ``grain`` indices, in the threads of a pool (inline when one chunk)."""
-    k = nb.get_num_threads()
+    k = thread_count()
     chunks = max(1, min(k * CHUNKS_PER_THREAD, n // max(grain, 1)))
     if k == 1 or chunks == 1:
         kernel(0, n, *args)
