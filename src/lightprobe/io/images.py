@@ -270,12 +270,13 @@ def write_image(
         raise LightprobeError(
             f"unknown tone map {tonemap!r}; choose one of {', '.join(sorted(TONEMAPS))}"
         )
-    dtype = dtype or WRITE_DTYPES[ext][0]
-    if dtype not in WRITE_DTYPES[ext]:
+    stored = stored_dtype(p, dtype)
+    if stored is None:
         raise LightprobeError(
             f"{name}: a {ext} file cannot store dtype {dtype!r}; "
             f"choose one of {', '.join(WRITE_DTYPES[ext])}"
         )
+    dtype = stored
     pixels = np.asarray(pixels)
     if pixels.ndim == 2:
         pixels = pixels[..., None]
