@@ -315,7 +315,9 @@ def _prefetch(typingctx, array, row):
 
 #: How many output texels ahead :func:`apply_operator` asks for a row's source
 #: texels.  A cube face that reads polar rows sweeps across many of them, and
-#: without it each tap waited for its memory.
+#: without it each tap waited for its memory (2k lat-long to a 512 cube, the
+#: source coming from memory: 14.2 -> 12.2 ms on two threads; 16 to 128 ahead
+#: measured alike).
 _AHEAD = 32
 
 
@@ -332,7 +334,7 @@ def apply_operator(ptr, idx, w, corner, frac, pitch, data, spk, delta, scale, ou
     channel); a row whose index range holds none of them skips the lookup.
     That is a second pass, run only when there are bright texels: inside
     the first, its code alone made every row slower (2k lat-long to a 512
-    cube: 26 -> 15 ms on one thread with the prefetch).
+    cube, no bright texel, one thread: 36 -> 26 ms).
     """
     for t in nb.prange(corner.size):
         if t + _AHEAD < corner.size:
