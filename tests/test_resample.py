@@ -370,6 +370,67 @@ def test_single_tap_rows_are_the_operator(monkeypatch, src, n_src, dst, n_dst):
     np.testing.assert_allclose(out[0], out[1], atol=2e-5)
 
 
+def _random_operator(rng, n_src, pitch, rows):
+    """A CSR operator ``(ptr, idx, w)`` of ``rows`` rows with unit row sums:
+    single bilinear taps, rows of texels spread over the whole source (offsets
+    of 2^16 and more), a row with a weight too small to keep, an empty row."""
+    lists = []
+    for t in range(rows):
+        kind = t % 4
+        if kind == 0:
+            j, gx, gy = int(rng.integers(0, n_src - pitch - 1)), rng.random(), rng.random()
+            idx = [j, j + 1, j + pitch, j + pitch + 1]
+            w = [(1 - gx) * (1 - gy), gx * (1 - gy), (1 - gx) * gy, gx * gy]
+        elif kind == 1:
+            idx = np.sort(rng.choice(n_src, int(rng.integers(2, 40)), replace=False))
+            w = rng.random(idx.size) + 0.01
+        elif kind == 2:
+            idx, w = [5, 70_000, 299_000], [0.5, 0.5, 1e-9]
+        else:
+            idx, w = ([], []) if t == 3 else (rng.choice(n_src, 3, replace=False), [1, 2, 3])
+        order = np.argsort(idx)
+        idx, w = np.asarray(idx)[order], np.asarray(w, np.float64)[order]
+        lists.append((idx, w / w.sum() if w.size else w))
+    ptr = np.concatenate([[0], np.cumsum([i.size for i, _ in lists])]).astype(np.int64)
+    idx = np.concatenate([i for i, _ in lists]).astype(np.int32)
+    w = np.concatenate([x for _, x in lists]).astype(np.float32)
+    return ptr, idx, w
+
+
+def test_compact_plan_rows_are_the_operator():
+    """A plan's compact rows (single taps as a corner and two 16-bit fractions,
+    the rest as 16-bit offsets from a running base and 16-bit weights, with
+    rebase entries past 2^16) apply, and sum by column, as the float64 CSR
+    operator they come from, to the weights' 16-bit rounding."""
+    from lightprobe import resample as rs
+    from lightprobe.kernels import resample as kr
+
+    rng = np.random.default_rng(7)
+    n_src, pitch = 300_000, 1000
+    ptr, idx, w = _random_operator(rng, n_src, pitch, 64)
+    dense = np.zeros((ptr.size - 1, n_src))
+    for t in range(ptr.size - 1):
+        dense[t, idx[ptr[t] : ptr[t + 1]]] = w[ptr[t] : ptr[t + 1]]
+    cptr, ent, corner, tap = rs._compact(ptr, idx, w, pitch)
+    assert np.count_nonzero(corner >= 0) == 16
+    assert np.count_nonzero(ent >> 16 == 0) > 10  # rebase entries were needed
+    data = rng.random((n_src, 3), np.float32) + 0.5
+    out = np.empty((ptr.size - 1, 3), np.float32)
+    none = np.empty(0, np.int64), np.empty((0, 3), np.float32)
+    kr.apply_operator(cptr, ent, corner, tap, pitch, data, *none, np.ones(3, np.float32), out)
+    np.testing.assert_allclose(out, dense @ data, rtol=2e-5, atol=1e-6)
+    g = rng.random(ptr.size - 1)
+    colw = kr.column_sums(cptr, ent, corner, tap, pitch, g, n_src)
+    # Rounding moves a weight by up to max(row) / (2 FRAC_ONE), and renormalising
+    # the row by up to its n entries' roundings times the weight.
+    n, top = (dense > 0).sum(axis=1), dense.max(axis=1)
+    err = (top * (1 + n * dense.T)).T / (2 * kr.FRAC_ONE) * (dense > 0)
+    bound = 1.01 * err.T @ g + 1e-12
+    assert np.all(np.abs(colw - dense.T @ g) <= bound)
+    assert np.abs(colw - dense.T @ g).max() > 0  # the weights were rounded
+    assert np.all(out[3] == 0)  # the empty row
+
+
 # --------------------------------------------------------------------------
 # Energy and the white furnace.
 

@@ -399,14 +399,13 @@ _TAP_TOL = 2e-5
 
 
 @nb.njit(parallel=True, cache=True)
-def single_taps(ptr, idx, w, pitch, corner, frac):
+def single_taps(ptr, idx, w, pitch, corner, tap):
     """Rows of the operator ``(ptr, idx, w)`` that are one bilinear tap: the 2x2
     block ``j, j + 1, j + pitch, j + pitch + 1`` with weights that factor as
     ``(1 - gx, gx) x (1 - gy, gy)``.  For those, ``corner[t] = j`` and
-    ``frac[t] = (gx, gy)`` in units of ``1 / FRAC_ONE`` (the block's weights
-    are then :func:`~lightprobe.kernels.resample.corner_weights`, each within
-    ``_TAP_TOL`` of the row's); ``corner[t] = -1`` and ``frac[t] = 0`` for the
-    other rows.
+    ``tap[t] = gx | gy << 16`` in units of ``1 / FRAC_ONE`` (the block's
+    weights are then :func:`~lightprobe.kernels.resample.corner_weights`, each
+    within ``_TAP_TOL`` of the row's); ``corner[t] = -1`` for the other rows.
 
     From the weights ``w00, w10, w01, w11`` of the block, ``gx = w10 + w11``
     and ``gy = w01 + w11``.
@@ -421,14 +420,55 @@ def single_taps(ptr, idx, w, pitch, corner, frac):
             continue
         gx = min(max(np.float64(w[k + 1]) + w[k + 3], 0.0), 1.0)
         gy = min(max(np.float64(w[k + 2]) + w[k + 3], 0.0), 1.0)
-        frac[t, 0] = np.uint16(round(gx * FRAC_ONE))
-        frac[t, 1] = np.uint16(round(gy * FRAC_ONE))
-        w0, w1, w2, w3 = corner_weights(frac, t)
+        tap[t] = np.uint32(round(gx * FRAC_ONE)) | (np.uint32(round(gy * FRAC_ONE)) << 16)
+        w0, w1, w2, w3 = corner_weights(tap, t)
         err = max(abs(w0 - w[k]), abs(w1 - w[k + 1]), abs(w2 - w[k + 2]), abs(w3 - w[k + 3]))
         if err <= _TAP_TOL:
             corner[t] = j
+
+
+@nb.njit(cache=True, inline="always")
+def _encoded_row(idx, w, k0, k1, ent, k, write):
+    """Entries ``k0:k1`` of a CSR row as :func:`~lightprobe.kernels.resample.entry`
+    codes, into ``ent[k:]`` when ``write``; returns how many.
+    ``q = round(FRAC_ONE w / max w)``; a weight that rounds to 0 is dropped,
+    and an offset of 2^16 or more from the running base is reached by rebase
+    entries first."""
+    wmax = np.float32(0.0)
+    for i in range(k0, k1):
+        wmax = max(wmax, w[i])
+    n = 0
+    b = np.int64(idx[k0]) if k1 > k0 else np.int64(0)
+    for i in range(k0, k1):
+        q = np.uint32(round(FRAC_ONE * np.float64(w[i]) / wmax))
+        if q == 0:
+            continue
+        while idx[i] - b > 0xFFFF:
+            step = min((idx[i] - b) >> 16, 0xFFFF)
+            if write:
+                ent[k + n] = np.uint32(step)
+            b += step << 16
+            n += 1
+        if write:
+            ent[k + n] = np.uint32(idx[i] - b) | (q << 16)
+        n += 1
+    return n
+
+
+@nb.njit(parallel=True, cache=True)
+def encode_rows(ptr, idx, w, rows, out_ptr, ent, first, write):
+    """CSR ``rows`` of the operator ``(ptr, idx, w)`` in 4-byte entries (see
+    :func:`~lightprobe.kernels.resample.apply_operator`).  Without ``write``,
+    the entry count of row ``i`` into ``out_ptr[i + 1]``; with it, its entries
+    into ``ent[out_ptr[i]:]`` and its first texel, where decoding starts,
+    into ``first[i]``."""
+    for i in nb.prange(rows.size):
+        k0, k1 = ptr[rows[i]], ptr[rows[i] + 1]
+        n = _encoded_row(idx, w, k0, k1, ent, out_ptr[i] if write else 0, write)
+        if not write:
+            out_ptr[i + 1] = n
         else:
-            frac[t, 0] = frac[t, 1] = 0
+            first[i] = idx[k0] if k1 > k0 else 0
 
 
 @nb.njit(cache=True, inline="always")

@@ -255,36 +255,55 @@ def spikes(data, width, rows, limit):
     return idx, exc
 
 
-#: Fixed-point unit of a single-tap row's fractions (uint16): ``g = q / FRAC_ONE``.
+#: Fixed-point unit of a single-tap row's fractions and of a CSR entry's weight.
 FRAC_ONE = 65535
 
 
 @nb.njit(cache=True, inline="always")
-def corner_weights(frac, t):
+def corner_weights(tap, t):
     """Weights of the 2x2 block of single-tap row ``t`` (corner, right, below,
-    below right) from its fixed-point fractions ``frac[t] = (gx, gy)``."""
-    gx = np.float32(frac[t, 0]) * np.float32(1.0 / FRAC_ONE)
-    gy = np.float32(frac[t, 1]) * np.float32(1.0 / FRAC_ONE)
+    below right) from its fixed-point fractions ``tap[t] = gx | gy << 16``."""
+    v = tap[t]
+    gx = np.float32(v & 0xFFFF) * np.float32(1.0 / FRAC_ONE)
+    gy = np.float32(v >> 16) * np.float32(1.0 / FRAC_ONE)
     hx, hy = np.float32(1.0) - gx, np.float32(1.0) - gy
     return hx * hy, gx * hy, hx * gy, gx * gy
 
 
+@nb.njit(cache=True, inline="always")
+def entry(e, b):
+    """CSR entry ``e`` (``offset | q << 16``) of a row whose running base is ``b``:
+    ``(b', texel, q)``.  ``q = 0`` marks a rebase entry, ``b' = b + offset
+    << 16``, that reads nothing (``texel = -1``)."""
+    o, q = np.int64(e & 0xFFFF), e >> 16
+    if q == 0:
+        return b + (o << 16), np.int64(-1), q
+    return b, b + o, q
+
+
 @nb.njit(cache=True)
-def column_sums(ptr, idx, w, corner, frac, pitch, g, n_src):
+def column_sums(ptr, ent, corner, tap, pitch, g, n_src):
     """``c = Wᵀ g`` for the sparse operator of a plan (see :func:`apply_operator`), float64."""
     c = np.zeros(n_src)
     for t in range(corner.size):
         gt = g[t]
         j = corner[t]
         if j >= 0:
-            w0, w1, w2, w3 = corner_weights(frac, t)
+            w0, w1, w2, w3 = corner_weights(tap, t)
             c[j] += gt * w0
             c[j + 1] += gt * w1
             c[j + pitch] += gt * w2
             c[j + pitch + 1] += gt * w3
-        else:
-            for k in range(ptr[-1 - j], ptr[-j]):
-                c[idx[k]] += gt * w[k]
+            continue
+        k0, k1 = ptr[-1 - j], ptr[-j]
+        qs = 0.0
+        for k in range(k0, k1):
+            qs += ent[k] >> 16
+        b = np.int64(tap[t])
+        for k in range(k0, k1):
+            b, jk, q = entry(ent[k], b)
+            if q:
+                c[jk] += gt * q / qs
     return c
 
 
@@ -322,14 +341,18 @@ _AHEAD = 32
 
 
 @nb.njit(parallel=True, cache=True, fastmath=_FAST)
-def apply_operator(ptr, idx, w, corner, frac, pitch, data, spk, delta, scale, out):
+def apply_operator(ptr, ent, corner, tap, pitch, data, spk, delta, scale, out):
     """``out = scale * W (data + δ)`` for the sparse operator ``W`` of a plan.
 
     Row ``t`` is one bilinear tap where ``j = corner[t] >= 0``: the 2x2 block
     of source texels ``j, j + 1, j + pitch, j + pitch + 1`` with the weights
     of :func:`corner_weights`.  Otherwise it is row ``r = -1 - j`` of the CSR
-    part: ``w[k]`` at source texels ``idx[k]``, ``ptr[r] <= k < ptr[r+1]``,
-    sorted by index.
+    part, entries ``ptr[r] <= k < ptr[r+1]`` of ``ent``, sorted by texel: each
+    a 16-bit offset from a running base, which starts at the row's first
+    texel ``tap[t]`` (see :func:`entry`), and a 16-bit weight ``q_k``; the row
+    is ``Σ q_k L_k / Σ q_k``, so its weights sum to 1 exactly.  4 bytes an
+    entry instead of 8 (an int32 index and a float32 weight): the plan is a
+    third smaller, which is memory, not time (measured alike).
     ``δ`` is non-zero only at the sorted source texels ``spk`` (``delta`` per
     channel); a row whose index range holds none of them skips the lookup.
     That is a second pass, run only when there are bright texels: inside
@@ -338,38 +361,41 @@ def apply_operator(ptr, idx, w, corner, frac, pitch, data, spk, delta, scale, ou
     """
     for t in nb.prange(corner.size):
         if t + _AHEAD < corner.size:
-            _prefetch_row(ptr, idx, corner[t + _AHEAD], pitch, data)
+            _prefetch_row(ptr, ent, corner, tap, pitch, data, t + _AHEAD)
         j = corner[t]
         if data.shape[1] == 3:  # RGB: scalar sums, one write per texel
             if j >= 0:
-                s0, s1, s2 = _tap_rgb(data, j, pitch, frac, t)
+                s0, s1, s2 = _tap_rgb(data, j, pitch, tap, t)
             else:
-                s0, s1, s2 = _csr_rgb(ptr, idx, w, data, -1 - j)
+                s0, s1, s2 = _csr_rgb(ptr, ent, data, -1 - j, tap[t])
             out[t, 0], out[t, 1], out[t, 2] = s0 * scale[0], s1 * scale[1], s2 * scale[2]
         else:
             for c in range(data.shape[1]):
-                out[t, c] = _row_channel(ptr, idx, w, corner, frac, pitch, data, t, c) * scale[c]
+                out[t, c] = _row_channel(ptr, ent, corner, tap, pitch, data, t, c) * scale[c]
     if spk.size:
         for t in nb.prange(corner.size):
-            _row_spikes(ptr, idx, w, corner, frac, pitch, spk, delta, scale, t, out)
+            _row_spikes(ptr, ent, corner, tap, pitch, spk, delta, scale, t, out)
 
 
 @nb.njit(cache=True, inline="always")
-def _prefetch_row(ptr, idx, j, pitch, data):
-    """Prefetch the source texels of the row whose ``corner`` is ``j``: both rows
-    of a single tap's block, or the first and last texels of a CSR row."""
+def _prefetch_row(ptr, ent, corner, tap, pitch, data, t):
+    """Prefetch the source texels of row ``t``: both rows of a single tap's
+    block, or a CSR row's first texel and its last entry's offset from it
+    (wrong, harmlessly, for the rare row that rebases)."""
+    j = corner[t]
     if j >= 0:
         _prefetch(data, j)
         _prefetch(data, j + pitch)
     elif ptr[-j] > ptr[-1 - j]:  # its first and last texels: the rows its entries lie on
-        _prefetch(data, idx[ptr[-1 - j]])
-        _prefetch(data, idx[ptr[-j] - 1])
+        b = np.int64(tap[t])
+        _prefetch(data, b)
+        _prefetch(data, b + (ent[ptr[-j] - 1] & 0xFFFF))
 
 
 @nb.njit(cache=True, inline="always")
-def _tap_rgb(data, j, pitch, frac, t):
+def _tap_rgb(data, j, pitch, tap, t):
     """Single-tap row ``t``: the RGB 2x2 block of ``data`` at ``j``, unscaled."""
-    w0, w1, w2, w3 = corner_weights(frac, t)
+    w0, w1, w2, w3 = corner_weights(tap, t)
     j1, j2, j3 = j + 1, j + pitch, j + pitch + 1
     s0 = w0 * data[j, 0] + w1 * data[j1, 0] + w2 * data[j2, 0] + w3 * data[j3, 0]
     s1 = w0 * data[j, 1] + w1 * data[j1, 1] + w2 * data[j2, 1] + w3 * data[j3, 1]
@@ -378,51 +404,69 @@ def _tap_rgb(data, j, pitch, frac, t):
 
 
 @nb.njit(cache=True, inline="always")
-def _csr_rgb(ptr, idx, w, data, r):
-    """CSR row ``r`` applied to RGB ``data``, unscaled."""
-    s0 = s1 = s2 = np.float32(0.0)
+def _csr_rgb(ptr, ent, data, r, b):
+    """CSR row ``r``, first texel ``b``, applied to RGB ``data``, unscaled."""
+    s0 = s1 = s2 = qs = np.float32(0.0)
     for k in range(ptr[r], ptr[r + 1]):
-        jk, wk = idx[k], w[k]
-        s0 += wk * data[jk, 0]
-        s1 += wk * data[jk, 1]
-        s2 += wk * data[jk, 2]
-    return s0, s1, s2
+        b, jk, q = entry(ent[k], b)
+        if q:
+            wk = np.float32(q)
+            s0 += wk * data[jk, 0]
+            s1 += wk * data[jk, 1]
+            s2 += wk * data[jk, 2]
+            qs += wk
+    inv = np.float32(1.0) / max(qs, np.float32(1.0))
+    return s0 * inv, s1 * inv, s2 * inv
 
 
 @nb.njit(cache=True, inline="always")
-def _row_channel(ptr, idx, w, corner, frac, pitch, data, t, c):
+def _row_channel(ptr, ent, corner, tap, pitch, data, t, c):
     """Row ``t`` of :func:`apply_operator` applied to channel ``c`` of ``data``, unscaled."""
     j = corner[t]
     if j >= 0:
-        w0, w1, w2, w3 = corner_weights(frac, t)
+        w0, w1, w2, w3 = corner_weights(tap, t)
         return (
             w0 * data[j, c]
             + w1 * data[j + 1, c]
             + w2 * data[j + pitch, c]
             + w3 * data[j + pitch + 1, c]
         )
-    v = np.float32(0.0)
+    v = qs = np.float32(0.0)
+    b = np.int64(tap[t])
     for k in range(ptr[-1 - j], ptr[-j]):
-        v += w[k] * data[idx[k], c]
-    return v
+        b, jk, q = entry(ent[k], b)
+        if q:
+            v += np.float32(q) * data[jk, c]
+            qs += np.float32(q)
+    return v / max(qs, np.float32(1.0))
 
 
 @nb.njit(cache=True, inline="always")
-def _row_spikes(ptr, idx, w, corner, frac, pitch, spk, delta, scale, t, out):
+def _row_spikes(ptr, ent, corner, tap, pitch, spk, delta, scale, t, out):
     """``out[t] += scale * W[t] δ``: row ``t``'s share of the bright texels' δ."""
     j = corner[t]
     if j >= 0:
         if _spike_range(spk, j, j + pitch + 1):
-            w0, w1, w2, w3 = corner_weights(frac, t)
+            w0, w1, w2, w3 = corner_weights(tap, t)
             _add_spike(spk, delta, scale, j, w0, out, t)
             _add_spike(spk, delta, scale, j + 1, w1, out, t)
             _add_spike(spk, delta, scale, j + pitch, w2, out, t)
             _add_spike(spk, delta, scale, j + pitch + 1, w3, out, t)
         return
     k0, k1 = ptr[-1 - j], ptr[-j]
-    if k1 > k0 and _spike_range(spk, idx[k0], idx[k1 - 1]):
+    b = last = np.int64(tap[t])
+    qs = np.float32(0.0)
+    for k in range(k0, k1):  # the row's last texel and weight total
+        b, jk, q = entry(ent[k], b)
+        if q:
+            last = jk
+            qs += np.float32(q)
+    if k1 > k0 and _spike_range(spk, np.int64(tap[t]), last):
+        b = np.int64(tap[t])
         for k in range(k0, k1):
-            _add_spike(spk, delta, scale, idx[k], w[k], out, t)
+            b, jk, q = entry(ent[k], b)
+            if q:
+                _add_spike(spk, delta, scale, jk, np.float32(q) / qs, out, t)
 
 
 @nb.njit(cache=True, inline="always")
