@@ -16,7 +16,8 @@ Sections
    cubes into GL order/orientation (and GL cubes into the peers' layouts for
    the cube -> lat-long cases).
 2. Speed: lightprobe warm (cached plan) and cold (plan caches cleared), peers
-   warm (their own coordinate caches hot); median of N interleaved repeats.
+   warm (their own coordinate caches hot); median of N interleaved repeats,
+   and lightprobe's median of N more back to back.
 3. Memory: one fresh subprocess per (case, tool); peak-RSS increase of the
    first call and of a second (warm) call, read from /proc/self/status VmHWM
    (reset with ``/proc/self/clear_refs``), against input + output bytes.
@@ -837,6 +838,9 @@ def speed(cases, tools, maps, repeats, tmp, log):
         r["warm"] = {t: statistics.median(v) for t, v in samples.items()}
         r["spread"] = {t: (min(v), max(v)) for t, v in samples.items()}
         r["n"] = n
+        # lightprobe alone, back to back: its source and plan stay in the caches
+        # that the peers' calls evict between the interleaved rounds.
+        r["alone"] = statistics.median(now_ms(calls["lp"], native["lp"])[0] for _ in range(n))
         results[key] = r
         log(
             f"  timed {label}: " + ", ".join(f"{TOOLS[t][0]} {fmt_ms(r['warm'][t])} ms" for t in ct)
@@ -845,7 +849,7 @@ def speed(cases, tools, maps, repeats, tmp, log):
     for case in cases:
         r = results[case[0]]
         lp = r["warm"]["lp"]
-        row = [case[1], fmt_ms(lp), fmt_ms(r["cold"])]
+        row = [case[1], fmt_ms(lp), fmt_ms(r["alone"]), fmt_ms(r["cold"])]
         for t in ("p360", "p360cv", "sky"):
             row.append(fmt_ms(r["warm"].get(t)))
         for t in ("p360", "p360cv", "sky"):
@@ -859,6 +863,7 @@ def speed(cases, tools, maps, repeats, tmp, log):
             [
                 "case",
                 "lp warm",
+                "lp alone",
                 "lp cold",
                 "p360 scipy",
                 "p360 cv2",
@@ -869,8 +874,9 @@ def speed(cases, tools, maps, repeats, tmp, log):
                 "N",
             ],
             rows,
-            title="Speed: milliseconds, median of N interleaved warm repeats (lp cold: once, "
-            "plan caches cleared); 'vs X' = X ms / lightprobe warm ms",
+            title="Speed: milliseconds, median of N interleaved warm repeats (lp alone: N "
+            "more, back to back; lp cold: once, plan caches cleared); "
+            "'vs X' = X ms / lightprobe warm ms",
         )
     )
     return results, inputs
@@ -1125,13 +1131,17 @@ def main(argv=None):
     maps = orientation_check(tools, log)
     log("")
     with tempfile.TemporaryDirectory() as tmp:
+        # Plans on disk for this run only: the memory workers and the command
+        # find the ones the speed section built, whatever the user's cache
+        # holds or evicts, and the user's cache is left as it was.
+        os.environ["LIGHTPROBE_CACHE"] = str(Path(tmp) / "plans")
         _, inputs = speed(cases, tools, maps, repeats, tmp, log)
         if not a.no_memory:
             memory(cases, tools, inputs, log)
-    if not a.no_accuracy:
-        log("")
-        accuracy(tools, maps, log, a.quick)
-    cli_check(log, repeats)
+        if not a.no_accuracy:
+            log("")
+            accuracy(tools, maps, log, a.quick)
+        cli_check(log, repeats)
 
 
 if __name__ == "__main__":
