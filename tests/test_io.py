@@ -553,6 +553,38 @@ def test_half_mip_levels_are_oiio_conversion_bit_for_bit(tmp_path):
         np.testing.assert_array_equal(g, r)
 
 
+def test_plain_mip_chain_round_trip(tmp_path):
+    """A MIP chain with no envmap attribute is written as an OpenEXR texture
+    that holds every level it lists."""
+    rng = np.random.default_rng(5)
+    shapes = [(max(1, 12 >> k), max(1, 40 >> k)) for k in range(6)]  # 12x40 .. 1x1
+    levels = [rng.random((*hw, 3), np.float32) for hw in shapes]
+    write_image(tmp_path / "m.exr", levels[0], mips=levels[1:], dtype="float")
+    inp = images.oiio.ImageInput.open(str(tmp_path / "m.exr"))
+    got, level = [], 0
+    while inp.seek_subimage(0, level):
+        got.append(np.asarray(inp.read_image(0, level, 0, 3, images.oiio.FLOAT)))
+        level += 1
+    inp.close()
+    assert len(got) == len(levels)
+    for g, want in zip(got, levels, strict=True):
+        np.testing.assert_array_equal(g, want)
+
+
+@pytest.mark.parametrize(
+    "shapes, message",
+    [
+        ([(16, 32), (8, 16), (4, 8)], "stops at 4x8"),
+        ([(16, 32), (8, 15), (4, 8)], "MIP level 1 is 8x15x3, expected 8x16x3"),
+    ],
+)
+def test_broken_mip_chain_is_refused(tmp_path, shapes, message):
+    levels = [np.ones((*hw, 3), np.float32) for hw in shapes]
+    with pytest.raises(LightprobeError, match=message):
+        write_image(tmp_path / "m.exr", levels[0], mips=levels[1:])
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_half_pixels_and_stored_dtype():
     x = np.array([[1.0, 7e4, np.nan, -np.inf]], np.float32)
     with pytest.warns(LightprobeWarning, match="m.exr: 1 values beyond"):

@@ -248,9 +248,12 @@ def write_image(
         Metadata.  ``'envmap'`` ('latlong', 'cube' or None) becomes OpenEXR's
         envmap attribute; other str/int/float values are stored under their
         name where the format allows.
-    mips : list of (h, W/2^k, C) ndarray, optional
-        .exr only: further MIP levels, written as a tiled, mip-mapped file
-        (the OpenEXR ``envmap`` cube map with mips, for instance).
+    mips : list of (H/2^k, W/2^k, C) ndarray, optional
+        .exr only: further MIP levels, each axis halved (rounding down, at
+        least 1) down to 1x1, as OpenEXR needs; written as a tiled,
+        mip-mapped file (the OpenEXR ``envmap`` cube map with mips, for
+        instance).  A chain of other sizes, or one that stops early, is
+        refused.
 
     Raises
     ------
@@ -312,6 +315,11 @@ def write_image(
     if mips:
         if ext != ".exr":
             raise LightprobeError(f"{name}: only .exr files store MIP levels")
+        problem = _mip_chain_problem([pixels.shape, *(np.shape(m) for m in mips)])
+        if problem:
+            raise LightprobeError(f"{name}: {problem}")
+        if not (attributes or {}).get("envmap"):
+            spec.attribute("textureformat", "Plain Texture")  # OIIO's EXR writer mips textures only
         if dtype == "half":
             levels += [half_pixels(m, name, stacklevel=3) for m in mips]
         else:
@@ -319,6 +327,26 @@ def write_image(
         spec.attribute("openexr:levelmode", 1)
         spec.tile_width = spec.tile_height = 64  # one tile size on every level, as OpenEXR needs
     atomic_write(p, lambda tmp: _write_file(tmp, levels, spec, name), name)
+
+
+def _mip_chain_problem(shapes: list[tuple]) -> str | None:
+    """What is wrong with a MIP chain of ``(h, w, c)`` shapes, or None.
+
+    OpenEXR's levels halve each axis, rounding down, to 1x1; a file whose
+    chain stops before that lists levels it does not hold.
+    """
+    h, w, c = shapes[0]
+    for k, shape in enumerate(shapes[1:], 1):
+        want = (max(1, h >> k), max(1, w >> k), c)
+        if tuple(shape) != want:
+            got = "x".join(map(str, shape))
+            return f"MIP level {k} is {got}, expected {'x'.join(map(str, want))}"
+    if max(shapes[-1][:2]) > 1:
+        return (
+            f"the MIP chain stops at {shapes[-1][0]}x{shapes[-1][1]}; "
+            "OpenEXR needs every level down to 1x1"
+        )
+    return None
 
 
 def _encode_ldr(pixels: np.ndarray, dtype: str, exposure: float, method: str) -> np.ndarray:
