@@ -341,7 +341,8 @@ def test_plan_rows_packed_the_same_in_any_grouping(monkeypatch):
     monkeypatch.setattr(rs, "_GROUP", 500)
     monkeypatch.setattr(rs, "_ROWS", 300)
     small = rs._build_plan(*args)
-    assert np.diff(ref.ptr).max() > 8  # some rows were asked again
+    heads = ref.ent[-1 - ref.corner[ref.corner < 0]]
+    assert (heads & 0xFFFF).max() > 8  # some rows were asked again
     for name in rs._PLAN_ARRAYS:
         np.testing.assert_array_equal(getattr(small, name), getattr(ref, name))
 
@@ -373,7 +374,8 @@ def test_single_tap_rows_are_the_operator(monkeypatch, src, n_src, dst, n_dst):
 def _random_operator(rng, n_src, pitch, rows):
     """A CSR operator ``(ptr, idx, w)`` of ``rows`` rows with unit row sums:
     single bilinear taps, rows of texels spread over the whole source (offsets
-    of 2^16 and more), a row with a weight too small to keep, an empty row."""
+    of 2^16 and more), a row with a weight too small to keep, an empty row,
+    a one-texel row and a row of 70 000 texels (its length past 16 bits)."""
     lists = []
     for t in range(rows):
         kind = t % 4
@@ -382,14 +384,16 @@ def _random_operator(rng, n_src, pitch, rows):
             idx = [j, j + 1, j + pitch, j + pitch + 1]
             w = [(1 - gx) * (1 - gy), gx * (1 - gy), (1 - gx) * gy, gx * gy]
         elif kind == 1:
-            idx = np.sort(rng.choice(n_src, int(rng.integers(2, 40)), replace=False))
+            size = 70_000 if t == 1 else int(rng.integers(2, 40))
+            idx = np.sort(rng.choice(n_src, size, replace=False))
             w = rng.random(idx.size) + 0.01
         elif kind == 2:
             idx, w = [5, 70_000, 299_000], [0.5, 0.5, 1e-9]
         else:
-            idx, w = ([], []) if t == 3 else (rng.choice(n_src, 3, replace=False), [1, 2, 3])
+            odd = {3: ([], []), 7: ([123], [1.0])}
+            idx, w = odd.get(t, (rng.choice(n_src, 3, replace=False), [1, 2, 3]))
         order = np.argsort(idx)
-        idx, w = np.asarray(idx)[order], np.asarray(w, np.float64)[order]
+        idx, w = np.asarray(idx, np.int64)[order], np.asarray(w, np.float64)[order]
         lists.append((idx, w / w.sum() if w.size else w))
     ptr = np.concatenate([[0], np.cumsum([i.size for i, _ in lists])]).astype(np.int64)
     idx = np.concatenate([i for i, _ in lists]).astype(np.int32)
@@ -399,8 +403,8 @@ def _random_operator(rng, n_src, pitch, rows):
 
 def test_compact_plan_rows_are_the_operator():
     """A plan's compact rows (single taps as a corner and two 16-bit fractions,
-    the rest as 16-bit offsets from a running base and 16-bit weights, with
-    rebase entries past 2^16) apply, and sum by column, as the float64 CSR
+    the rest as a head, 16-bit offsets from a running base and 16-bit weights,
+    with rebase entries past 2^16) apply, and sum by column, as the CSR
     operator they come from, to the weights' 16-bit rounding."""
     from lightprobe import resample as rs
     from lightprobe.kernels import resample as kr
@@ -408,27 +412,30 @@ def test_compact_plan_rows_are_the_operator():
     rng = np.random.default_rng(7)
     n_src, pitch = 300_000, 1000
     ptr, idx, w = _random_operator(rng, n_src, pitch, 64)
-    dense = np.zeros((ptr.size - 1, n_src))
-    for t in range(ptr.size - 1):
-        dense[t, idx[ptr[t] : ptr[t + 1]]] = w[ptr[t] : ptr[t + 1]]
-    cptr, ent, corner, tap = rs._compact(ptr, idx, w, pitch)
+    row = np.repeat(np.arange(ptr.size - 1), np.diff(ptr))
+    ent, corner, tap = rs._compact(ptr, idx, w, pitch)
     assert np.count_nonzero(corner >= 0) == 16
-    assert np.count_nonzero(ent >> 16 == 0) > 10  # rebase entries were needed
+    heads = -1 - corner[corner < 0]
+    assert np.count_nonzero(ent[heads] & 0xFFFF == 0xFFFF) == 1  # the long row
     data = rng.random((n_src, 3), np.float32) + 0.5
     out = np.empty((ptr.size - 1, 3), np.float32)
     none = np.empty(0, np.int64), np.empty((0, 3), np.float32)
-    kr.apply_operator(cptr, ent, corner, tap, pitch, data, *none, np.ones(3, np.float32), out)
-    np.testing.assert_allclose(out, dense @ data, rtol=2e-5, atol=1e-6)
+    kr.apply_operator(ent, corner, tap, pitch, data, *none, np.ones(3, np.float32), out)
+    want = np.zeros((ptr.size - 1, 3))
+    np.add.at(want, row, w[:, None].astype(np.float64) * data[idx])
+    np.testing.assert_allclose(out, want, rtol=2e-5, atol=1e-6)
+    assert np.all(out[3] == 0)  # the empty row
     g = rng.random(ptr.size - 1)
-    colw = kr.column_sums(cptr, ent, corner, tap, pitch, g, n_src)
+    colw = kr.column_sums(ent, corner, tap, pitch, g, n_src)
+    exact = np.bincount(idx, g[row] * w, minlength=n_src)
     # Rounding moves a weight by up to max(row) / (2 FRAC_ONE), and renormalising
     # the row by up to its n entries' roundings times the weight.
-    n, top = (dense > 0).sum(axis=1), dense.max(axis=1)
-    err = (top * (1 + n * dense.T)).T / (2 * kr.FRAC_ONE) * (dense > 0)
-    bound = 1.01 * err.T @ g + 1e-12
-    assert np.all(np.abs(colw - dense.T @ g) <= bound)
-    assert np.abs(colw - dense.T @ g).max() > 0  # the weights were rounded
-    assert np.all(out[3] == 0)  # the empty row
+    top = np.zeros(ptr.size - 1)
+    np.maximum.at(top, row, w)
+    err = top[row] * (1 + np.diff(ptr)[row] * w.astype(np.float64)) / (2 * kr.FRAC_ONE)
+    bound = 1.01 * np.bincount(idx, g[row] * err, minlength=n_src) + 1e-12
+    assert np.all(np.abs(colw - exact) <= bound)
+    assert np.abs(colw - exact).max() > 0  # the weights were rounded
 
 
 # --------------------------------------------------------------------------

@@ -33,8 +33,9 @@ the number of distinct texels, not of samples: the thin footprints near a
 lat-long pole get all the samples they need (``_NMAX``) at level 0.  Most
 texels (69 % of a 2k lat-long to a 512 cube) are a single bilinear tap, a 2x2
 block of source texels; those are kept as the block's first texel and two
-16-bit fractions, 8 bytes instead of 32, and the rest as a CSR matrix of
-16-bit offsets and 16-bit weights, 4 bytes an entry instead of 8.
+16-bit fractions, 8 bytes instead of 32, and the rest as CSR rows of 16-bit
+offsets and 16-bit weights, 4 bytes an entry instead of 8, each row's length
+in its first entry instead of a row pointer.
 
 Energy.  The rows of ``W`` sum to 1, so a constant map stays constant, but its
 columns, ``c_j = Σ_i Ω_i W_ij``, need not deliver exactly each source texel's
@@ -101,16 +102,15 @@ class Plan:
     Output texel ``t`` is one bilinear tap where ``corner[t] >= 0`` (most
     texels): the 2x2 block at flat source index ``corner[t]`` (row pitch the
     source width) with fractions ``tap[t]``, 8 bytes instead of 32.  Otherwise
-    it is row ``r = -1 - corner[t]`` of a CSR matrix, entries
-    ``ptr[r] <= k < ptr[r+1]`` of ``ent``: flat ``(f * H + y) * W + x``
-    source texels, sorted, as 16-bit offsets from the row's first texel
-    ``tap[t]``, and 16-bit weights, 4 bytes an entry instead of 8 (see
+    it is the CSR row whose head is ``ent[-1 - corner[t]]``: flat
+    ``(f * H + y) * W + x`` source texels, sorted, from the row's first
+    texel ``tap[t]`` on as 16-bit offsets, and 16-bit weights, 4 bytes an
+    entry instead of 8, with the row's length in its head (see
     :func:`kernels.resample.apply_operator`).
     """
 
-    ptr: np.ndarray  # (R + 1,) int32 (int64 from 2^31 entries on): the R CSR rows
-    ent: np.ndarray  # (E,) uint32 offset | weight << 16 (kernels.resample.entry)
-    corner: np.ndarray  # (T,) int32 first source texel of a single tap's block, or -1 - r
+    ent: np.ndarray  # (E,) uint32 CSR rows: heads and offset | weight << 16
+    corner: np.ndarray  # (T,) int32 a single tap's first source texel, or -1 - its row's head
     tap: np.ndarray  # (T,) uint32 fractions gx | gy << 16, or a CSR row's first texel
     src_area: np.ndarray  # (A, 1 or W) float32 Ω of source row r in src_area[r % A]
     colw: np.ndarray  # (N,) float32 c_j = Σ_i Ω_i W_ij: the energy W delivers of texel j
@@ -232,7 +232,7 @@ def level_tables(src_shape):
     return lw, lh, offsets
 
 
-_PLAN_ARRAYS = ("ptr", "ent", "corner", "tap", "src_area", "colw")
+_PLAN_ARRAYS = ("ent", "corner", "tap", "src_area", "colw")
 
 
 @lru_cache(maxsize=8)
@@ -266,32 +266,32 @@ def _build_plan(src, src_shape, dst, dst_shape, mkey, kmax) -> Plan:
     for dst_i, src_i in lay.fills:
         redirect[dst_i] = src_i
     args = (sg, dg, m, lev, nx, ny, lw, lh, offsets, redirect, lay.weight, lay.area)
-    ptr, ent, corner, tap = _compact(*_operator(args, cnt, lev), src_shape[2])
+    ent, corner, tap = _compact(*_operator(args, cnt, lev), src_shape[2])
     src_area = src.solid_angles(src_shape)
     full = all(abs(float(np.sum(a)) - 4 * np.pi) < 1e-6 for a in (src_area, dst_area))
-    colw = kr.column_sums(ptr, ent, corner, tap, src_shape[2], dst_area, src_area.size)
+    colw = kr.column_sums(ent, corner, tap, src_shape[2], dst_area, src_area.size)
     area = _row_areas(src_area).astype(np.float32)
-    return Plan(ptr, ent, corner, tap, area, colw.astype(np.float32), full)
+    return Plan(ent, corner, tap, area, colw.astype(np.float32), full)
 
 
 def _compact(ptr, idx, w, pitch):
     """The operator ``(ptr, idx, w)`` as a plan keeps it: single-bilinear-tap
-    rows as ``corner, tap`` (:func:`kernels.plan.single_taps`), the others in
-    a CSR matrix ``ptr, ent`` of 4-byte entries (:func:`kernels.plan.encode_rows`)
-    with their first texel in ``tap``, row ``r`` for ``corner = -1 - r``."""
-    corner = np.empty(ptr.size - 1, np.int32)
+    rows as ``corner, tap`` (:func:`kernels.plan.single_taps`), the others as
+    CSR rows in ``ent`` (:func:`kernels.plan.encode_rows`), their first texel
+    in ``tap`` and ``corner = -1 - k`` for a row whose head is ``ent[k]``."""
+    corner = np.empty(ptr.size - 1, np.int64)
     tap = np.zeros(ptr.size - 1, np.uint32)
     kp.single_taps(ptr, idx, w, pitch, corner, tap)
     rows = np.flatnonzero(corner < 0)
-    corner[rows] = -1 - np.arange(rows.size)
-    counts = np.zeros(rows.size + 1, np.int64)
+    sizes = np.zeros(rows.size + 1, np.int64)
     first = np.zeros(rows.size, np.int64)
-    kp.encode_rows(ptr, idx, w, rows, counts, np.empty(0, np.uint32), first, False)
-    out_ptr = np.cumsum(counts)
-    ent = np.empty(int(out_ptr[-1]), np.uint32)
-    kp.encode_rows(ptr, idx, w, rows, out_ptr, ent, first, True)
+    kp.encode_rows(ptr, idx, w, rows, sizes, np.empty(0, np.uint32), first, False)
+    start = np.cumsum(sizes)
+    ent = np.empty(int(start[-1]), np.uint32)
+    kp.encode_rows(ptr, idx, w, rows, start, ent, first, True)
     tap[rows] = first
-    return out_ptr.astype(np.int32 if out_ptr[-1] < 2**31 else np.int64), ent, corner, tap
+    corner[rows] = -1 - start[:-1]
+    return ent, corner.astype(np.int32 if ent.size < 2**31 else np.int64), tap
 
 
 def _row_areas(area: np.ndarray) -> np.ndarray:
@@ -414,7 +414,7 @@ def resample(
         ok = (e_in > _CANCEL * e_abs) & (e_w > 0)
         scale = np.where(ok, e_in / np.where(ok, e_w, 1.0), 1.0).astype(np.float32)
     out = np.empty((p.corner.size, c_n), np.float32)
-    kr.apply_operator(p.ptr, p.ent, p.corner, p.tap, src_shape[2], flat, spk, delta, scale, out)
+    kr.apply_operator(p.ent, p.corner, p.tap, src_shape[2], flat, spk, delta, scale, out)
     return out.reshape(*dst_shape, c_n)
 
 

@@ -429,39 +429,60 @@ def single_taps(ptr, idx, w, pitch, corner, tap):
 
 @nb.njit(cache=True, inline="always")
 def _encoded_row(idx, w, k0, k1, ent, k, write):
-    """Entries ``k0:k1`` of a CSR row as :func:`~lightprobe.kernels.resample.entry`
-    codes, into ``ent[k:]`` when ``write``; returns how many.
-    ``q = round(FRAC_ONE w / max w)``; a weight that rounds to 0 is dropped,
-    and an offset of 2^16 or more from the running base is reached by rebase
-    entries first."""
+    """Entries ``k0:k1`` of a CSR row as a head and
+    :func:`~lightprobe.kernels.resample.entry` codes (see
+    :func:`~lightprobe.kernels.resample.row_head`), into ``ent[k:]`` when
+    ``write``; returns how many words that takes.
+
+    ``q = round(FRAC_ONE w / max w)``.  The first texel's weight is kept at
+    ``q >= 1`` (a 0 there would read as an empty row); a later weight that
+    rounds to 0 is dropped, and an offset of 2^16 or more from the running
+    base is reached by rebase entries first.
+    """
+    if k1 == k0:
+        if write:
+            ent[k] = 0
+        return 1
     wmax = np.float32(0.0)
     for i in range(k0, k1):
         wmax = max(wmax, w[i])
     n = 0
-    b = np.int64(idx[k0]) if k1 > k0 else np.int64(0)
-    for i in range(k0, k1):
-        q = np.uint32(round(FRAC_ONE * np.float64(w[i]) / wmax))
-        if q == 0:
-            continue
-        while idx[i] - b > 0xFFFF:
-            step = min((idx[i] - b) >> 16, 0xFFFF)
-            if write:
-                ent[k + n] = np.uint32(step)
-            b += step << 16
-            n += 1
-        if write:
-            ent[k + n] = np.uint32(idx[i] - b) | (q << 16)
-        n += 1
-    return n
+    for rep in range(2):  # count the entries after the head, then write them
+        if rep == 1:
+            if not write:
+                break
+            head = 1 if n < 0xFFFF else 2
+            q0 = max(np.uint32(round(FRAC_ONE * np.float64(w[k0]) / wmax)), np.uint32(1))
+            ent[k] = np.uint32(min(n, 0xFFFF)) | (q0 << 16)
+            if head == 2:
+                ent[k + 1] = np.uint32(n)
+            k += head
+        m = 0
+        b = np.int64(idx[k0])
+        for i in range(k0 + 1, k1):
+            q = np.uint32(round(FRAC_ONE * np.float64(w[i]) / wmax))
+            if q == 0:
+                continue
+            while idx[i] - b > 0xFFFF:
+                step = min((idx[i] - b) >> 16, 0xFFFF)
+                if rep == 1:
+                    ent[k + m] = np.uint32(step)
+                b += step << 16
+                m += 1
+            if rep == 1:
+                ent[k + m] = np.uint32(idx[i] - b) | (q << 16)
+            m += 1
+        n = m
+    return n + (1 if n < 0xFFFF else 2)
 
 
 @nb.njit(parallel=True, cache=True)
 def encode_rows(ptr, idx, w, rows, out_ptr, ent, first, write):
-    """CSR ``rows`` of the operator ``(ptr, idx, w)`` in 4-byte entries (see
+    """CSR ``rows`` of the operator ``(ptr, idx, w)`` in 4-byte words (see
     :func:`~lightprobe.kernels.resample.apply_operator`).  Without ``write``,
-    the entry count of row ``i`` into ``out_ptr[i + 1]``; with it, its entries
-    into ``ent[out_ptr[i]:]`` and its first texel, where decoding starts,
-    into ``first[i]``."""
+    the words row ``i`` takes into ``out_ptr[i + 1]``; with it, its head and
+    entries into ``ent[out_ptr[i]:]`` and its first texel, where decoding
+    starts, into ``first[i]``."""
     for i in nb.prange(rows.size):
         k0, k1 = ptr[rows[i]], ptr[rows[i] + 1]
         n = _encoded_row(idx, w, k0, k1, ent, out_ptr[i] if write else 0, write)

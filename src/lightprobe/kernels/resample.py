@@ -281,8 +281,25 @@ def entry(e, b):
     return b, b + o, q
 
 
+@nb.njit(cache=True, inline="always")
+def row_head(ent, k):
+    """The CSR row whose head is ``ent[k]``: ``(n, k', q0)``, its first texel's
+    weight ``q0`` and its ``n`` further entries ``ent[k':k' + n]``.
+
+    The head is the first texel's entry, whose offset is always 0, so its
+    offset bits hold ``n`` instead; ``n = 0xFFFF`` there means the row is
+    longer and ``n`` is the next entry.  An empty row (a texel outside a
+    disc) is a head of ``q0 = 0, n = 0``.
+    """
+    e = ent[k]
+    n = np.int64(e & 0xFFFF)
+    if n == 0xFFFF:
+        return np.int64(ent[k + 1]), k + 2, e >> 16
+    return n, k + 1, e >> 16
+
+
 @nb.njit(cache=True)
-def column_sums(ptr, ent, corner, tap, pitch, g, n_src):
+def column_sums(ent, corner, tap, pitch, g, n_src):
     """``c = Wᵀ g`` for the sparse operator of a plan (see :func:`apply_operator`), float64."""
     c = np.zeros(n_src)
     for t in range(corner.size):
@@ -295,12 +312,15 @@ def column_sums(ptr, ent, corner, tap, pitch, g, n_src):
             c[j + pitch] += gt * w2
             c[j + pitch + 1] += gt * w3
             continue
-        k0, k1 = ptr[-1 - j], ptr[-j]
-        qs = 0.0
-        for k in range(k0, k1):
+        n, k0, q0 = row_head(ent, -1 - j)
+        qs = np.float64(q0)
+        for k in range(k0, k0 + n):
             qs += ent[k] >> 16
+        if qs == 0.0:
+            continue
         b = np.int64(tap[t])
-        for k in range(k0, k1):
+        c[b] += gt * q0 / qs
+        for k in range(k0, k0 + n):
             b, jk, q = entry(ent[k], b)
             if q:
                 c[jk] += gt * q / qs
@@ -341,18 +361,19 @@ _AHEAD = 32
 
 
 @nb.njit(parallel=True, cache=True, fastmath=_FAST)
-def apply_operator(ptr, ent, corner, tap, pitch, data, spk, delta, scale, out):
+def apply_operator(ent, corner, tap, pitch, data, spk, delta, scale, out):
     """``out = scale * W (data + δ)`` for the sparse operator ``W`` of a plan.
 
     Row ``t`` is one bilinear tap where ``j = corner[t] >= 0``: the 2x2 block
     of source texels ``j, j + 1, j + pitch, j + pitch + 1`` with the weights
-    of :func:`corner_weights`.  Otherwise it is row ``r = -1 - j`` of the CSR
-    part, entries ``ptr[r] <= k < ptr[r+1]`` of ``ent``, sorted by texel: each
-    a 16-bit offset from a running base, which starts at the row's first
-    texel ``tap[t]`` (see :func:`entry`), and a 16-bit weight ``q_k``; the row
-    is ``Σ q_k L_k / Σ q_k``, so its weights sum to 1 exactly.  4 bytes an
-    entry instead of 8 (an int32 index and a float32 weight): the plan is a
-    third smaller, which is memory, not time (measured alike).
+    of :func:`corner_weights`.  Otherwise it is the CSR row whose head is
+    ``ent[-1 - j]`` (:func:`row_head`): its first texel ``tap[t]`` and the
+    entries after the head, sorted by texel, each a 16-bit offset from a
+    running base that starts at that texel (:func:`entry`) and a 16-bit
+    weight ``q_k``.  The row is ``Σ q_k L_k / Σ q_k``, so its weights sum to
+    1 exactly.  4 bytes an entry and none for the row's extent, instead of
+    an int32 index and a float32 weight and a row pointer: the plan is 40 %
+    smaller, which is memory, not time (measured alike).
     ``δ`` is non-zero only at the sorted source texels ``spk`` (``delta`` per
     channel); a row whose index range holds none of them skips the lookup.
     That is a second pass, run only when there are bright texels: inside
@@ -361,24 +382,24 @@ def apply_operator(ptr, ent, corner, tap, pitch, data, spk, delta, scale, out):
     """
     for t in nb.prange(corner.size):
         if t + _AHEAD < corner.size:
-            _prefetch_row(ptr, ent, corner, tap, pitch, data, t + _AHEAD)
+            _prefetch_row(ent, corner, tap, pitch, data, t + _AHEAD)
         j = corner[t]
         if data.shape[1] == 3:  # RGB: scalar sums, one write per texel
             if j >= 0:
                 s0, s1, s2 = _tap_rgb(data, j, pitch, tap, t)
             else:
-                s0, s1, s2 = _csr_rgb(ptr, ent, data, -1 - j, tap[t])
+                s0, s1, s2 = _csr_rgb(ent, data, -1 - j, tap[t])
             out[t, 0], out[t, 1], out[t, 2] = s0 * scale[0], s1 * scale[1], s2 * scale[2]
         else:
             for c in range(data.shape[1]):
-                out[t, c] = _row_channel(ptr, ent, corner, tap, pitch, data, t, c) * scale[c]
+                out[t, c] = _row_channel(ent, corner, tap, pitch, data, t, c) * scale[c]
     if spk.size:
         for t in nb.prange(corner.size):
-            _row_spikes(ptr, ent, corner, tap, pitch, spk, delta, scale, t, out)
+            _row_spikes(ent, corner, tap, pitch, spk, delta, scale, t, out)
 
 
 @nb.njit(cache=True, inline="always")
-def _prefetch_row(ptr, ent, corner, tap, pitch, data, t):
+def _prefetch_row(ent, corner, tap, pitch, data, t):
     """Prefetch the source texels of row ``t``: both rows of a single tap's
     block, or a CSR row's first texel and its last entry's offset from it
     (wrong, harmlessly, for the rare row that rebases)."""
@@ -386,10 +407,12 @@ def _prefetch_row(ptr, ent, corner, tap, pitch, data, t):
     if j >= 0:
         _prefetch(data, j)
         _prefetch(data, j + pitch)
-    elif ptr[-j] > ptr[-1 - j]:  # its first and last texels: the rows its entries lie on
+    else:  # its first and last texels: the rows its entries lie on
+        n, k0, _ = row_head(ent, -1 - j)
         b = np.int64(tap[t])
         _prefetch(data, b)
-        _prefetch(data, b + (ent[ptr[-j] - 1] & 0xFFFF))
+        if n:
+            _prefetch(data, b + (ent[k0 + n - 1] & 0xFFFF))
 
 
 @nb.njit(cache=True, inline="always")
@@ -404,10 +427,12 @@ def _tap_rgb(data, j, pitch, tap, t):
 
 
 @nb.njit(cache=True, inline="always")
-def _csr_rgb(ptr, ent, data, r, b):
-    """CSR row ``r``, first texel ``b``, applied to RGB ``data``, unscaled."""
-    s0 = s1 = s2 = qs = np.float32(0.0)
-    for k in range(ptr[r], ptr[r + 1]):
+def _csr_rgb(ent, data, head, b):
+    """The CSR row at ``ent[head]``, first texel ``b``, applied to RGB ``data``, unscaled."""
+    n, k0, q0 = row_head(ent, head)
+    qs = np.float32(q0)
+    s0, s1, s2 = qs * data[b, 0], qs * data[b, 1], qs * data[b, 2]
+    for k in range(k0, k0 + n):
         b, jk, q = entry(ent[k], b)
         if q:
             wk = np.float32(q)
@@ -420,7 +445,7 @@ def _csr_rgb(ptr, ent, data, r, b):
 
 
 @nb.njit(cache=True, inline="always")
-def _row_channel(ptr, ent, corner, tap, pitch, data, t, c):
+def _row_channel(ent, corner, tap, pitch, data, t, c):
     """Row ``t`` of :func:`apply_operator` applied to channel ``c`` of ``data``, unscaled."""
     j = corner[t]
     if j >= 0:
@@ -431,9 +456,11 @@ def _row_channel(ptr, ent, corner, tap, pitch, data, t, c):
             + w2 * data[j + pitch, c]
             + w3 * data[j + pitch + 1, c]
         )
-    v = qs = np.float32(0.0)
+    n, k0, q0 = row_head(ent, -1 - j)
     b = np.int64(tap[t])
-    for k in range(ptr[-1 - j], ptr[-j]):
+    qs = np.float32(q0)
+    v = qs * data[b, c]
+    for k in range(k0, k0 + n):
         b, jk, q = entry(ent[k], b)
         if q:
             v += np.float32(q) * data[jk, c]
@@ -442,7 +469,7 @@ def _row_channel(ptr, ent, corner, tap, pitch, data, t, c):
 
 
 @nb.njit(cache=True, inline="always")
-def _row_spikes(ptr, ent, corner, tap, pitch, spk, delta, scale, t, out):
+def _row_spikes(ent, corner, tap, pitch, spk, delta, scale, t, out):
     """``out[t] += scale * W[t] δ``: row ``t``'s share of the bright texels' δ."""
     j = corner[t]
     if j >= 0:
@@ -453,17 +480,18 @@ def _row_spikes(ptr, ent, corner, tap, pitch, spk, delta, scale, t, out):
             _add_spike(spk, delta, scale, j + pitch, w2, out, t)
             _add_spike(spk, delta, scale, j + pitch + 1, w3, out, t)
         return
-    k0, k1 = ptr[-1 - j], ptr[-j]
-    b = last = np.int64(tap[t])
-    qs = np.float32(0.0)
-    for k in range(k0, k1):  # the row's last texel and weight total
+    n, k0, q0 = row_head(ent, -1 - j)
+    first = b = last = np.int64(tap[t])
+    qs = np.float32(q0)
+    for k in range(k0, k0 + n):  # the row's last texel and weight total
         b, jk, q = entry(ent[k], b)
         if q:
             last = jk
             qs += np.float32(q)
-    if k1 > k0 and _spike_range(spk, np.int64(tap[t]), last):
-        b = np.int64(tap[t])
-        for k in range(k0, k1):
+    if qs > 0 and _spike_range(spk, first, last):
+        _add_spike(spk, delta, scale, first, np.float32(q0) / qs, out, t)
+        b = first
+        for k in range(k0, k0 + n):
             b, jk, q = entry(ent[k], b)
             if q:
                 _add_spike(spk, delta, scale, jk, np.float32(q) / qs, out, t)
