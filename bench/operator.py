@@ -29,17 +29,19 @@ import numpy as np
 from lightprobe import resample as rs
 from lightprobe.kernels import resample as kr
 from lightprobe.kernels import thread_count
+from lightprobe.kernels.resample import row_head
 from lightprobe.projections import Cube, LatLong
 
 
 @nb.njit(parallel=True, cache=True)
-def _plan_stream(ptr, ent, corner, tap, out):
+def _plan_stream(ent, corner, tap, out):
     """Read every plan array once and write each output texel; no source read."""
     for t in nb.prange(corner.size):
         j = corner[t]
         v = np.float32(tap[t] & 0xFFFF)
         if j < 0:
-            for k in range(ptr[-1 - j], ptr[-j]):
+            n, k0, _ = row_head(ent, -1 - j)
+            for k in range(k0, k0 + n):
                 v += np.float32(ent[k] >> 16)
         out[t, 0] = out[t, 1] = out[t, 2] = v
 
@@ -74,7 +76,7 @@ def main(argv=None) -> None:
     # rows by the first texel their offsets start from.
     near = np.where(p.corner >= 0, p.corner % 8192, p.corner).astype(np.int32)
     near_tap = np.where(p.corner < 0, p.tap % 8192, p.tap).astype(np.uint32)
-    plan_bytes = sum(x.nbytes for x in (p.ptr, p.ent, p.corner, p.tap))
+    plan_bytes = sum(x.nbytes for x in (p.ent, p.corner, p.tap))
     buf = np.ones(plan_bytes // 4, np.float32)
     copy = np.empty_like(buf)
     fns = {
@@ -82,20 +84,18 @@ def main(argv=None) -> None:
         "statistics pass": lambda: kr.source_stats(
             flat.ravel(), p.src_area, p.colw, width, 3, thread_count()
         ),
-        "operator": lambda: kr.apply_operator(
-            p.ptr, p.ent, p.corner, p.tap, width, flat, *none, one, out
-        ),
+        "operator": lambda: kr.apply_operator(p.ent, p.corner, p.tap, width, flat, *none, one, out),
         "operator, source in L2": lambda: kr.apply_operator(
-            p.ptr, p.ent, near, near_tap, width, flat, *none, one, out
+            p.ent, near, near_tap, width, flat, *none, one, out
         ),
-        "plan read + output written": lambda: _plan_stream(p.ptr, p.ent, p.corner, p.tap, out),
+        "plan read + output written": lambda: _plan_stream(p.ent, p.corner, p.tap, out),
         "copy of the plan's bytes": lambda: np.copyto(copy, buf),
     }
     ms = median_ms(fns, a.repeats)
     single = int(np.count_nonzero(p.corner >= 0))
     print(
         f"lat-long {src_shape[2]}x{src_shape[1]} -> cube {a.face}: {p.corner.size} texels, "
-        f"{single} single taps, {p.corner.size - single} CSR rows of {p.ent.size} entries; "
+        f"{single} single taps, {p.corner.size - single} CSR rows in {p.ent.size} entries; "
         f"plan {plan_bytes / 1e6:.1f} MB; {thread_count()} threads; "
         f"median of {a.repeats} interleaved repeats"
     )
