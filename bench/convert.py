@@ -827,6 +827,10 @@ def speed(cases, tools, maps, repeats, tmp, log):
                     "non-finite output values"
                 )
             del out
+        # Once more with the plan read back from the disk cache, as the memory
+        # workers and the command will read it.
+        lp_clear()
+        calls["lp"](native["lp"])
         n = repeats if ssize <= 2048 and dsize <= 2048 else max(5, repeats - 2)
         for _ in range(n):  # interleaved rounds: machine noise hits every tool alike
             for t in ct:

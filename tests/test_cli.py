@@ -96,7 +96,7 @@ def listing(directory) -> dict[str, int]:
 
 
 def one_line(text: str) -> str:
-    """Whitespace-normalised text (rich wraps long messages; see the wrapping test)."""
+    """Whitespace-normalised text (a message may hold line breaks of its own)."""
     return " ".join(text.split())
 
 
@@ -734,8 +734,9 @@ def test_bad_input_is_one_clear_error_and_leaves_nothing(cli, bad_files, case):
         assert word in message, (word, err)
     if code == 1:
         assert message.startswith("lightprobe: error: ")
-        # a sentence, not a dump: one message (wrapped at most by the console)
+        # a sentence, not a dump: one message, on one line
         assert err.count("lightprobe: error:") == 1 and len(message) < 400, err
+        assert err.strip().splitlines()[-1].startswith("lightprobe: error: "), err
     else:
         assert "Error: " in err
     assert listing(bad_files) == before, "a failed run must leave no file behind"

@@ -18,6 +18,8 @@ def test_plan_round_trips_through_the_disk_cache(tmp_path, monkeypatch):
     loaded = resample.plan(*args)
     for a in resample._PLAN_ARRAYS:
         np.testing.assert_array_equal(getattr(loaded, a), getattr(built, a))
+        # Built or loaded, read-only: one kernel type, compiled once.
+        assert not getattr(built, a).flags.writeable and not getattr(loaded, a).flags.writeable
     assert loaded.full == built.full
     data = np.random.default_rng(0).random((1, 32, 64, 3), np.float32)
     resample._plan.cache_clear()

@@ -21,7 +21,6 @@ from pathlib import Path
 
 import click
 import numpy as np
-from rich.console import Console
 
 from . import __version__
 from .envmap import EnvMap
@@ -33,7 +32,6 @@ from .projections import PROJECTIONS, get_projection
 from .sky import SUN_AZIMUTH, SUN_ELEVATION, TURBIDITY
 from .tonemap import TONEMAPS
 
-_ERR = Console(stderr=True, highlight=False, markup=False, soft_wrap=True)
 _PROJ = click.Choice(sorted(PROJECTIONS), case_sensitive=False)
 _CONV = click.Choice(sorted(CONVENTIONS), case_sensitive=False)
 _LAYOUT = click.Choice([*sorted(LAYOUTS), "faces", "openexr"], case_sensitive=False)
@@ -83,11 +81,19 @@ def parse_basis(text: str | None) -> dict:
     return {"forward": tuple(map(float, vecs[0])), "up": tuple(map(float, vecs[1]))}
 
 
+def say(text: str, **style) -> None:
+    """A line on stderr; ``style`` (click's ``fg``, ``bold``...) shows on a terminal only."""
+    click.secho(text, err=True, **style)
+
+
 @contextmanager
 def step(what: str):
-    """Show a spinner on a terminal for a step that may take a while."""
-    if _ERR.is_terminal:
-        with _ERR.status(what):
+    """Show a spinner on a terminal for a step that may take a while (rich is
+    imported only then: a command in a pipeline or a batch never loads it)."""
+    if sys.stderr.isatty():
+        from rich.console import Console
+
+        with Console(stderr=True, highlight=False, markup=False).status(what):
             yield
     else:
         yield
@@ -258,7 +264,7 @@ def convert(inp, out, dst, size, rotate, basis, reading, writing):
         res = env.to(proj, n)
         took = time.perf_counter() - t
     files = writing.save(res, out)
-    _ERR.print(f"wrote {', '.join(map(str, files))} ({res!r}, resampled in {took * 1e3:.0f} ms)")
+    say(f"wrote {', '.join(map(str, files))} ({res!r}, resampled in {took * 1e3:.0f} ms)")
 
 
 @cli.command()
@@ -330,7 +336,7 @@ def sky_cmd(out, size, dst, sun_elevation, sun_azimuth, turbidity, writing):
             turbidity=turbidity,
         )
     files = writing.save(env, out, "float")
-    _ERR.print(f"wrote {', '.join(map(str, files))}")
+    say(f"wrote {', '.join(map(str, files))}")
 
 
 @cli.command("pattern")
@@ -351,7 +357,7 @@ def pattern_cmd(out, size, dst, writing):
         env = pattern(face)
         env = env if proj.name == "cube" else env.to(proj, n)
     files = writing.save(env, out)
-    _ERR.print(f"wrote {', '.join(map(str, files))}")
+    say(f"wrote {', '.join(map(str, files))}")
 
 
 @cli.command("sh")
@@ -393,7 +399,7 @@ def sh_cmd(inp, bands, window, fmt, units, output, reading):
     text = export(coeffs, fmt, window=w, units=units)
     if output:
         write_text(output, text)
-        _ERR.print(f"wrote {output}")
+        say(f"wrote {output}")
     else:
         click.echo(text, nl=False)
 
@@ -433,7 +439,7 @@ def irradiance_cmd(inp, out, method, bands, window, dst, size, units, reading, w
             env, method=method, bands=bands, window=window, projection=dst, size=n, units=units
         )
     files = writing.save(res, out)
-    _ERR.print(f"wrote {', '.join(map(str, files))} ({units})")
+    say(f"wrote {', '.join(map(str, files))} ({units})")
 
 
 @cli.command("prefilter")
@@ -543,7 +549,7 @@ def prefilter_cmd(
         "levels": info,
     }
     write_text(out / "manifest.json", json.dumps(manifest, indent=2))
-    _ERR.print(f"wrote {len(maps)} levels and manifest.json to {out}")
+    say(f"wrote {len(maps)} levels and manifest.json to {out}")
 
 
 @cli.command("lut")
@@ -570,7 +576,7 @@ def lut_cmd(out, size, samples, multiscatter, separable):
     else:
         rgb = np.concatenate([table, np.zeros_like(table[..., :1])], axis=-1)
         write_image(out, rgb, dtype="float")
-    _ERR.print(f"wrote {out} ({size}x{size}, {'multiscatter' if multiscatter else 'A, B'})")
+    say(f"wrote {out} ({size}x{size}, {'multiscatter' if multiscatter else 'A, B'})")
 
 
 @cli.command("bake")
@@ -607,7 +613,7 @@ def bake_cmd(inp, outdir, preset, size, levels, skybox_size, name, samples, read
             source=None if inp == "sky" else inp,
             samples=samples,
         )
-    _ERR.print(f"wrote {len(manifest['files'])} files and manifest.json to {outdir}")
+    say(f"wrote {len(manifest['files'])} files and manifest.json to {outdir}")
 
 
 @cli.command()
@@ -625,7 +631,7 @@ def demo(out_dir, size):
     from .demo import run_demo
 
     for line in run_demo(Path(out_dir), parse_size(size)):
-        _ERR.print(line)
+        say(line)
 
 
 from .cli_render import render  # noqa: E402  (it reuses the option bundles above)
@@ -642,10 +648,10 @@ def main(argv=None) -> int:
             cli.main(args=argv, prog_name="lightprobe", standalone_mode=False)
         return 0
     except LightprobeError as e:
-        _ERR.print(f"lightprobe: error: {e}", style="bold red")
+        say(f"lightprobe: error: {e}", fg="red", bold=True)
         return 1
     except click.exceptions.Abort:
-        _ERR.print("aborted")
+        say("aborted")
         return 130
     except click.ClickException as e:
         e.show()
@@ -655,7 +661,7 @@ def main(argv=None) -> int:
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None):
-    _ERR.print(f"lightprobe: warning: {message}", style="yellow")
+    say(f"lightprobe: warning: {message}", fg="yellow")
 
 
 def run() -> None:

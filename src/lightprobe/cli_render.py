@@ -67,7 +67,7 @@ def __getattr__(name: str):
 @cache
 def _command() -> click.Command:
     """The ``render`` command (see the module docstring for why it is built late)."""
-    from .cli import _ERR, _common_in, step
+    from .cli import _common_in, say, step
 
     @click.command("render")
     @click.argument("paths", nargs=-1, metavar="ENV OUT")
@@ -196,14 +196,14 @@ def _command() -> click.Command:
                 ref = draw(scene, w, h, reference=reference, **kw)
                 took_ref = time.perf_counter() - t
             diff = float(np.mean(np.abs(ref - image)) / max(float(np.mean(np.abs(ref))), 1e-30))
-            _ERR.print(
+            say(
                 f"split sum vs reference ({reference} spp): mean |difference| = {100 * diff:.2f}% "
                 f"of the mean (reference in {took_ref:.1f} s, split sum in {took:.2f} s)"
             )
             image = ref
         ev = _exposure(opts["exposure"], image)
         write_image(out, image, exposure=ev, tonemap=tonemap, dtype=dtype)
-        _ERR.print(
+        say(
             f"wrote {out} ({w}x{h}, {opts['spp']} spp, rendered in {took * 1e3:.0f} ms"
             f"{'' if str(opts['exposure']) != 'auto' else f', exposure {ev:+.1f} EV'})"
         )

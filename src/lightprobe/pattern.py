@@ -26,7 +26,6 @@ Values are linear, in [0, 1].
 from __future__ import annotations
 
 import numpy as np
-from PIL import Image, ImageDraw, ImageFilter, ImageFont
 
 from .errors import LightprobeError
 
@@ -167,6 +166,8 @@ def _label_masks(label: str, size: int) -> tuple[np.ndarray, np.ndarray]:
     and right of the face centre, so the same letter lands on the same texels
     of every face that shows it.
     """
+    from PIL import Image, ImageDraw, ImageFilter, ImageFont  # only when a pattern is drawn
+
     font = ImageFont.load_default(size=max(1, round(0.35 * size)))
     image = Image.new("L", (size, size), 0)
     draw = ImageDraw.Draw(image)

@@ -242,6 +242,10 @@ def _plan(src, src_shape, dst, dst_shape, mkey, kmax) -> Plan:
     if cached is not None:
         return Plan(*(cached[a] for a in _PLAN_ARRAYS), cached["full"])
     p = _build_plan(src, src_shape, dst, dst_shape, mkey, kmax)
+    for a in _PLAN_ARRAYS:
+        # Read-only, as the memory-mapped arrays of a cached plan are: the
+        # kernels then see one type either way and are compiled once, not twice.
+        getattr(p, a).flags.writeable = False
     if p.corner.size >= plancache.MIN_TEXELS:
         plancache.store(name, {a: getattr(p, a) for a in _PLAN_ARRAYS}, {"full": p.full})
     return p
@@ -391,7 +395,8 @@ def resample(
     src_shape = data.shape[:3]
     c_n = data.shape[3]
     p = plan(src, src_shape, dst, dst_shape, matrix, kmax)
-    flat = data.reshape(-1, c_n)
+    flat = data.reshape(-1, c_n).view()
+    flat.flags.writeable = False  # read-only input then shares the kernels' one compiled type
     spk, delta = np.empty(0, np.int64), np.empty((0, c_n), np.float32)
     scale = np.ones(c_n, np.float32)
     if preserve_energy and p.full:
