@@ -10,7 +10,7 @@ BENCH = Path(__file__).resolve().parents[1] / "bench"
 def test_operator_anatomy_runs():
     args = ["--size", "128", "--face", "32", "--repeats", "1"]
     r = subprocess.run(
-        [sys.executable, str(BENCH / "operator.py"), *args],
+        [sys.executable, str(BENCH / "anatomy.py"), *args],
         capture_output=True,
         text=True,
         timeout=600,

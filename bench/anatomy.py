@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Where a warm conversion's time goes: lat-long 2048x1024 -> cube 512 by default.
 
-    python bench/operator.py [--size W] [--face N] [--repeats R]
+    python bench/anatomy.py [--size W] [--face N] [--repeats R]
 
 One process, the plan cached; every line is the median of R interleaved
 repeats (so machine noise hits each alike):
