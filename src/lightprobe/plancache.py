@@ -1,7 +1,7 @@
 """Plans kept on disk between processes, so a repeated conversion skips building one.
 
 A plan (see :mod:`lightprobe.resample`) depends only on geometry, and for a
-2k lat-long to a 512 cube it takes seconds to build and ~53 MB to
+2k lat-long to a 512 cube it takes seconds to build and ~37 MB to
 keep.  Like numba's compiled kernels, plans are cached on disk: one folder
 of ``.npy`` files per plan, memory-mapped on load, under
 ``$LIGHTPROBE_CACHE`` (default ``~/.cache/lightprobe/plans``; ``off``
