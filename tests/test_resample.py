@@ -425,6 +425,18 @@ def test_compact_plan_rows_are_the_operator():
     np.add.at(want, row, w[:, None].astype(np.float64) * data[idx])
     np.testing.assert_allclose(out, want, rtol=2e-5, atol=1e-6)
     assert np.all(out[3] == 0)  # the empty row
+    # The bright-texel pass: W (L + δ) with δ on a few texels, among them the
+    # first texels of rows, texels past rebases and texels of the long row.
+    picks = [*ptr[1:5], ptr[1] + 35_000, ptr[9] + 3, ptr[9] + 4]
+    spk = np.unique(np.concatenate([idx[picks], [70_000, 299_000]])).astype(np.int64)
+    delta = rng.random((spk.size, 3), np.float32) * 100
+    scale = np.array([1.0, 2.0, 0.5], np.float32)
+    kr.apply_operator(ent, corner, tap, pitch, data, spk, delta, scale, out)
+    bright = data.astype(np.float64)
+    bright[spk] += delta
+    want = np.zeros((ptr.size - 1, 3))
+    np.add.at(want, row, w[:, None].astype(np.float64) * bright[idx])
+    np.testing.assert_allclose(out, want * scale, rtol=2e-5, atol=1e-4)
     g = rng.random(ptr.size - 1)
     colw = kr.column_sums(ent, corner, tap, pitch, g, n_src)
     exact = np.bincount(idx, g[row] * w, minlength=n_src)
