@@ -372,8 +372,9 @@ def apply_operator(ent, corner, tap, pitch, data, spk, delta, scale, out):
     running base that starts at that texel (:func:`entry`) and a 16-bit
     weight ``q_k``.  The row is ``Σ q_k L_k / Σ q_k``, so its weights sum to
     1 exactly.  4 bytes an entry and none for the row's extent, instead of
-    an int32 index and a float32 weight and a row pointer: the plan is 40 %
-    smaller, which is memory, not time (measured alike).
+    an int32 index and a float32 weight and a row pointer: plans are 38-47 %
+    smaller (2k lat-long to a 512 cube: 46.5 -> 28.6 MB), which is memory,
+    not time (measured alike).
     ``δ`` is non-zero only at the sorted source texels ``spk`` (``delta`` per
     channel); a row whose index range holds none of them skips the lookup.
     That is a second pass, run only when there are bright texels: inside
