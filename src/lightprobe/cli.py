@@ -22,7 +22,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from . import __version__
+from . import __version__, progress
 from .envmap import EnvMap
 from .errors import LightprobeError, LightprobeWarning
 from .frames import CONVENTIONS, parse_rotation
@@ -88,15 +88,23 @@ def say(text: str, **style) -> None:
 
 @contextmanager
 def step(what: str):
-    """Show a spinner on a terminal for a step that may take a while (rich is
-    imported only then: a command in a pipeline or a batch never loads it)."""
-    if sys.stderr.isatty():
-        from rich.console import Console
-
-        with Console(stderr=True, highlight=False, markup=False).status(what):
-            yield
-    else:
+    """On a terminal, show a step that may take a while: a bar filled by what
+    the library reports (:mod:`lightprobe.progress`; building a plan,
+    prefiltering), a pulse until it reports.  rich is imported only then: a
+    command in a pipeline or a batch never loads it."""
+    if not sys.stderr.isatty():
         yield
+        return
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
+    console = Console(stderr=True, highlight=False, markup=False)
+    text = TextColumn("{task.description}", markup=False)  # a path may hold [ or {
+    columns = (SpinnerColumn(), text, BarColumn(), TimeElapsedColumn())
+    with Progress(*columns, console=console, transient=True) as bar:
+        task = bar.add_task(what, total=None)
+        with progress.reporting(lambda f: bar.update(task, total=1.0, completed=f)):
+            yield
 
 
 def _out_projection(name: str, basis: dict):

@@ -59,7 +59,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from . import plancache
+from . import plancache, progress
 from .kernels import plan as kp
 from .kernels import resample as kr
 from .kernels import thread_count
@@ -366,6 +366,7 @@ def _operator(args, cnt, lev):
             w.resize(idx.size, refcheck=False)
         kp.gather_rows(n, bound, tmp_i, tmp_w, slot, bound2, tmp2_i, tmp2_w, idx, w, start)
         ptr[rows + 1] = n
+        progress.report(t0 / n_tex)
     idx.resize(used, refcheck=False)
     w.resize(used, refcheck=False)
     np.cumsum(ptr, out=ptr)

@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import progress
 from ..envmap import EnvMap
 from ..errors import LightprobeError
 from ..projections import get_projection
@@ -163,7 +164,8 @@ def prefilter(
         rough = [float(r) for r in roughness]
     else:
         rough = roughness_schedule(levels, schedule)
-    src = env.to(cube, source_size or max(size, 8))
+    with progress.span(0.0, 0.0):  # a plan to build, at most: no share of the bar
+        src = env.to(cube, source_size or max(size, 8))
     maps, info, bins = [], [], None
     for lv in range(levels):
         n = max(size >> lv, 1)
@@ -172,28 +174,31 @@ def prefilter(
         else:
             param = cmft_power(lobe, lv, levels, gloss_scale, gloss_bias)
             desc = {"specular_power": param}
-        if lv == 0 and (lobe in ("ggx", "charlie") and param == 0):
-            level = src if src.size == n else env.to(cube, n)
-        elif method == "direct":
-            if bins is None:
-                bins = cv.source_bins(src)
-            level = EnvMap(cv.direct(bins, lobe_table(lobe, param), n).reshape(6, n, n, -1), cube)
-        elif method == "fis":
-            # Each level has a quarter of the texels of the one before and a
-            # wider lobe: give it twice the samples, for half the cost.
-            count = min(samples * 2 ** max(lv - 1, 0), _MAX_SAMPLES)
-            level = cv.fis(src, lobe_table(lobe, param), n, count)
-        else:
-            normals, _ = cube.directions(cube.shape(n))
-            level = EnvMap(
-                cv.exact(src, normals.reshape(-1, 3), lobe_table(lobe, param))
-                .reshape(6, n, n, -1)
-                .astype(np.float32),
-                cube,
-            )
+        with progress.span(lv / levels, (lv + 1) / levels):
+            level, bins = _level(env, src, cube, n, lobe, param, lv, method, samples, bins)
         maps.append(level)
         info.append({"level": lv, "size": n, **desc})
+        progress.report((lv + 1) / levels)
     return maps, info
+
+
+def _level(env, src, cube, n, lobe, param, lv, method, samples, bins):
+    """Prefiltered level ``lv`` (edge ``n``) of :func:`prefilter`, and the source
+    bins of the direct method once made."""
+    if lv == 0 and (lobe in ("ggx", "charlie") and param == 0):
+        return (src if src.size == n else env.to(cube, n)), bins
+    if method == "direct":
+        if bins is None:
+            bins = cv.source_bins(src)
+        return EnvMap(cv.direct(bins, lobe_table(lobe, param), n).reshape(6, n, n, -1), cube), bins
+    if method == "fis":
+        # Each level has a quarter of the texels of the one before and a
+        # wider lobe: give it twice the samples, for half the cost.
+        count = min(samples * 2 ** max(lv - 1, 0), _MAX_SAMPLES)
+        return cv.fis(src, lobe_table(lobe, param), n, count), bins
+    normals, _ = cube.directions(cube.shape(n))
+    out = cv.exact(src, normals.reshape(-1, 3), lobe_table(lobe, param))
+    return EnvMap(out.reshape(6, n, n, -1).astype(np.float32), cube), bins
 
 
 def exact(

@@ -1,0 +1,69 @@
+"""Progress reports: the listener's scope, spans, and the long loops that report."""
+
+import subprocess
+import sys
+import threading
+
+import numpy as np
+
+import lightprobe as lp
+from lightprobe import progress
+from lightprobe import resample as rs
+from lightprobe.lighting.prefilter import prefilter
+from lightprobe.projections import Cube, LatLong
+
+
+def test_report_without_a_listener_does_nothing():
+    progress.report(0.5)  # no error, nothing to call
+
+
+def test_reporting_span_and_clamping():
+    seen = []
+    with progress.reporting(seen.append):
+        progress.report(0.25)
+        with progress.span(0.5, 0.7):
+            progress.report(0.5)
+            with progress.span(0.0, 0.5):  # nested: half of that part
+                progress.report(1.0)
+        progress.report(2.0)
+    progress.report(0.9)  # the listener is gone again
+    np.testing.assert_allclose(seen, [0.25, 0.6, 0.6, 1.0])
+
+
+def test_each_thread_has_its_own_listener():
+    seen, other = [], []
+    with progress.reporting(seen.append):
+        t = threading.Thread(target=lambda: other.append(progress._LISTENER.get()))
+        t.start()
+        t.join()
+    assert other == [None]
+
+
+def test_plan_build_reports_the_rows_built(monkeypatch):
+    monkeypatch.setattr(rs, "_GROUP", 2000)  # many groups of rows
+    seen = []
+    with progress.reporting(seen.append):
+        rs._build_plan(LatLong(), (1, 64, 128), Cube(), (6, 16, 16), rs._key(np.eye(3)), rs.KMAX)
+    assert len(seen) > 3
+    assert np.all(np.diff(seen) > 0) and seen[-1] == 1.0
+
+
+def test_prefilter_reports_its_levels():
+    env = lp.EnvMap.from_function(lambda d: 1 + d[..., :1] ** 2, "latlong", 64)
+    seen = []
+    with progress.reporting(seen.append):
+        prefilter(env, size=16, levels=4)
+    assert np.all(np.diff(seen) >= 0) and seen[-1] == 1.0
+    assert {0.25, 0.5, 0.75} <= set(seen)
+
+
+def test_a_command_off_a_terminal_imports_neither_rich_nor_pillow(tmp_path):
+    path = tmp_path / "in.exr"
+    lp.save(lp.EnvMap.from_function(lambda d: 1 + d[..., :1] ** 2, "latlong", 32), path)
+    code = (
+        "import sys; from lightprobe.cli import main; "
+        f"rc = main(['convert', {str(path)!r}, {str(tmp_path / 'out.exr')!r}, '--to', 'cube']); "
+        "print(rc, 'rich' in sys.modules, 'PIL' in sys.modules)"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert r.stdout.split() == ["0", "False", "False"], r.stderr
