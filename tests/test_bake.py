@@ -251,3 +251,22 @@ def test_each_preset_writes_what_its_readme_entry_says(bakes, name):
     for pattern in promised:
         pattern = pattern.replace("NN", "[0-9][0-9]")
         assert fnmatch.filter(listed, pattern), f"{name}: README promises {pattern}"
+
+
+@pytest.mark.parametrize("channels", [1, 2, 4])
+def test_grey_and_alpha_maps_bake_as_their_rgb(tmp_path, channels):
+    """Engines take RGB: grey is spread to RGB, alpha dropped, so the files are
+    those of the RGB map (the manifest differs only in the pixels' hash)."""
+    grey = lp.EnvMap.from_function(lambda d: colour(d)[..., :1], "latlong", 64)
+    rgb = lp.EnvMap(grey.faces.repeat(3, axis=-1), grey.projection)
+    alpha = np.full(grey.faces.shape, 0.25, np.float32)
+    given = {
+        1: grey.faces,
+        2: np.concatenate([grey.faces, alpha], -1),
+        4: np.concatenate([rgb.faces, alpha], -1),
+    }[channels]
+    ref = bake(rgb, tmp_path / "rgb", "gltf", size=16, samples=64)
+    got = bake(lp.EnvMap(given, grey.projection), tmp_path / "in", "gltf", size=16, samples=64)
+    assert [(f["file"], f["sha256"]) for f in got["files"]] == [
+        (f["file"], f["sha256"]) for f in ref["files"]
+    ]

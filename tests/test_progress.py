@@ -57,6 +57,17 @@ def test_prefilter_reports_its_levels():
     assert {0.25, 0.5, 0.75} <= set(seen)
 
 
+def test_bake_reports_up_to_done(tmp_path):
+    from lightprobe.bake import bake
+
+    env = lp.EnvMap.from_function(lambda d: 1 + d[..., :1] ** 2, "latlong", 64)
+    seen = []
+    with progress.reporting(seen.append):
+        bake(env, tmp_path / "out", preset="gltf", size=16)
+    assert np.all(np.diff(seen) >= 0) and seen[-1] == 1.0
+    assert any(0 < f < 0.8 for f in seen)  # the prefilter's levels
+
+
 def test_a_command_off_a_terminal_imports_neither_rich_nor_pillow(tmp_path):
     path = tmp_path / "in.exr"
     lp.save(lp.EnvMap.from_function(lambda d: 1 + d[..., :1] ** 2, "latlong", 32), path)

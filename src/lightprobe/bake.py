@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from . import __version__
+from . import __version__, progress
 from .envmap import EnvMap
 from .errors import LightprobeError
 from .frames import get_convention
@@ -224,7 +224,9 @@ def bake(
     Parameters
     ----------
     env : EnvMap
-        Radiance, any projection and frame.
+        Radiance, any projection and frame.  Engines take RGB: a grey map
+        (1 channel, or grey and alpha) is spread to RGB, and alpha, which
+        radiance does not have, is dropped.
     outdir : str or path-like
         Created if missing; files are written atomically.
     preset : str
@@ -249,16 +251,19 @@ def bake(
         The manifest, also written as ``manifest.json``.
     """
     p = get_preset(preset)
+    env = _rgb(env)
     conv = get_convention(p.convention)
     m = conv.cube_matrix
     out = Path(outdir)
     if levels is None and p.to_one:
         levels = int(np.log2(size)) + 1 if size >= 1 else None
-    maps, info = prefilter(env, size=size, levels=levels, schedule=p.schedule, samples=samples)
+    with progress.span(0.0, 0.8):  # the prefilter is most of the work
+        maps, info = prefilter(env, size=size, levels=levels, schedule=p.schedule, samples=samples)
     out.mkdir(parents=True, exist_ok=True)  # only once the arguments have proved good
     chain = [reorient_cube(mp.faces, m) for mp in maps]
     sky_n = skybox_size or min(1 << int(np.log2(env.matched_size(get_projection("cube")))), 1024)
-    skybox = reorient_cube(env.to("cube", sky_n).faces, m)
+    with progress.span(0.8, 0.9):
+        skybox = reorient_cube(env.to("cube", sky_n).faces, m)
     coeffs = _engine_sh(env, m)
     window = sh.window(3, "auto", coeffs)
     files: list[dict] = []
@@ -340,7 +345,17 @@ def bake(
         "files": files,
     }
     write_text(out / "manifest.json", json.dumps(manifest, indent=2))
+    progress.report(1.0)
     return manifest
+
+
+def _rgb(env: EnvMap) -> EnvMap:
+    """``env`` with three channels: grey spread to RGB, alpha dropped."""
+    c = env.channels
+    if c == 3:
+        return env
+    faces = env.faces[..., :1].repeat(3, axis=-1) if c <= 2 else env.faces[..., :3]
+    return EnvMap(faces, env.projection, env.frame)
 
 
 def _filament_sh(coeffs: np.ndarray, window: np.ndarray) -> str:
