@@ -440,6 +440,15 @@ def test_unwritable_directory(tmp_path):
         locked.chmod(0o700)
 
 
+def test_grey_hdr_is_written_as_equal_rgb(tmp_path):
+    px = hdr_pixels(c=1)
+    write_image(tmp_path / "g.hdr", px)
+    back = read_image(tmp_path / "g.hdr").pixels
+    assert back.shape == (*px.shape[:2], 3)
+    assert np.array_equal(back[..., 0], back[..., 1]) and np.array_equal(back[..., 0], back[..., 2])
+    np.testing.assert_allclose(back[..., 0], px[..., 0], rtol=2**-7)  # RGBE's 8-bit mantissa
+
+
 def test_write_rejects_what_the_format_cannot_store(tmp_path):
     px = hdr_pixels(c=4)
     cases = [

@@ -233,7 +233,7 @@ def write_image(
         Output file; its directory must exist.
     pixels : (H, W, C) or (H, W) ndarray
         Linear values; C = 1 (grey), 2 (grey + alpha), 3 (RGB) or 4 (RGBA).
-        .hdr needs 3 channels, .pfm and .jpg 1 or 3.
+        .hdr stores 3 (grey is written as R = G = B), .pfm and .jpg 1 or 3.
     exposure : float
         Exposure in stops for LDR outputs.
     tonemap : {'aces', 'reinhard', 'clamp'}
@@ -287,6 +287,8 @@ def write_image(
         raise LightprobeError(
             f"{name}: pixels must be an (H, W, C) array, got shape {tuple(pixels.shape)}"
         )
+    if ext == ".hdr" and pixels.shape[2] == 1:  # Radiance RGBE is RGB: grey is R = G = B
+        pixels = np.repeat(pixels, 3, axis=2)
     h, w, c = pixels.shape
     counts = _CHANNEL_COUNTS.get(ext, (1, 2, 3, 4))
     if c not in counts:
