@@ -796,6 +796,17 @@ def test_nonfinite_policies_repair_and_warn(cli, bad_files, policy):
     assert rc == 0, err
 
 
+def test_max_memory_counts_building_the_plan(cli, work):
+    """A 256 cube from the 64x32 map: its pixels need ~14 MB, building its plan
+    several times that, so 50M refuses it, naming the plan."""
+    args = ("convert", "in.exr", "big.exr", "--to", "cube", "--size", 256)
+    rc, _, err = cli(*args, "--max-memory", "50M")
+    assert rc == 1 and "a cube map of size 256 and its plan would need" in one_line(err), err
+    assert not Path("big.exr").exists()
+    rc, _, err = cli(*args, "--max-memory", "200M")
+    assert rc == 0, err
+
+
 def test_max_memory_allows_what_fits(cli, work):
     rc, _, err = cli(
         "convert", "in.exr", "ok.exr", "--to", "latlong", "--size", 64, "--max-memory", "8G"

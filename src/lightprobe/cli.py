@@ -237,14 +237,20 @@ _common_out = _bundle(
 )
 
 
-def _check_output_size(proj, size, channels, max_memory):
+def _check_output_size(proj, size, channels, max_memory, src=None):
+    """Refuse an output of ``proj`` at ``size`` that would not fit: the pixels
+    (three copies on the way to the file) and, when converted from ``src``
+    (an EnvMap), building the conversion's plan, cached or not."""
     from .io.images import check_memory
+    from .resample import plan_build_bytes
 
-    f, h, w = proj.shape(size)
+    shape = proj.shape(size)
+    pixels = 3 * int(np.prod(shape)) * channels * 4
+    plan = 24 * int(np.prod(shape)) if src is None else plan_build_bytes(src.shape, shape)
     check_memory(
-        3 * f * h * w * channels * 4 + 24 * f * h * w,
+        pixels + plan,
         parse_bytes(max_memory),
-        what=f"a {proj.name} map of size {size}",
+        what=f"a {proj.name} map of size {size}" + ("" if src is None else " and its plan"),
         hint="choose a smaller --size",
     )
 
@@ -266,7 +272,7 @@ def convert(inp, out, dst, size, rotate, basis, reading, writing):
         env = env.transform(parse_rotation(rotate))
     proj = _out_projection(dst, parse_basis(basis))
     n = env.matched_size(proj) if size is None else parse_size(size)
-    _check_output_size(proj, n, env.channels, writing.max_memory)
+    _check_output_size(proj, n, env.channels, writing.max_memory, env)
     with step(f"resampling to {proj.name} {n}"):
         t = time.perf_counter()
         res = env.to(proj, n)

@@ -278,6 +278,21 @@ def _build_plan(src, src_shape, dst, dst_shape, mkey, kmax) -> Plan:
     return Plan(ent, corner, tap, area, colw.astype(np.float32), full)
 
 
+def plan_build_bytes(src_shape: tuple[int, int, int], dst_shape: tuple[int, int, int]) -> int:
+    """Peak memory of building the plan from ``src_shape`` to ``dst_shape``
+    ``(F, H, W)``, an estimate from above (bytes).
+
+    ``180 T + 48 N + 24 max(T, N)`` for ``T`` output and ``N`` source texels.
+    The peaks measured on 2026-12-14 were 0.40-0.88 of it. They covered 12
+    conversions from lat-long and cube maps of 512-4096 to cube, lat-long,
+    sphere, angular, paraboloid and octahedral maps, from 8x minification
+    to 12x magnification. Cube outputs came near 0.5, disc and octahedral
+    ones near 0.9, since their texels' solid angles take more temporaries.
+    """
+    t, n = int(np.prod(dst_shape)), int(np.prod(src_shape))
+    return 180 * t + 48 * n + 24 * max(t, n)
+
+
 def _compact(ptr, idx, w, pitch):
     """The operator ``(ptr, idx, w)`` as a plan keeps it: single-bilinear-tap
     rows as ``corner, tap`` (:func:`kernels.plan.single_taps`), the others as
