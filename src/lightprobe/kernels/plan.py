@@ -446,34 +446,37 @@ def _encoded_row(idx, w, k0, k1, ent, k, write):
     wmax = np.float32(0.0)
     for i in range(k0, k1):
         wmax = max(wmax, w[i])
-    n = 0
-    for rep in range(2):  # count the entries after the head, then write them
-        if rep == 1:
-            if not write:
-                break
-            head = 1 if n < 0xFFFF else 2
-            q0 = max(np.uint32(round(FRAC_ONE * np.float64(w[k0]) / wmax)), np.uint32(1))
-            ent[k] = np.uint32(min(n, 0xFFFF)) | (q0 << 16)
-            if head == 2:
-                ent[k + 1] = np.uint32(n)
-            k += head
-        m = 0
-        b = np.int64(idx[k0])
-        for i in range(k0 + 1, k1):
-            q = np.uint32(round(FRAC_ONE * np.float64(w[i]) / wmax))
-            if q == 0:
-                continue
-            while idx[i] - b > 0xFFFF:
-                step = min((idx[i] - b) >> 16, 0xFFFF)
-                if rep == 1:
-                    ent[k + m] = np.uint32(step)
-                b += step << 16
-                m += 1
-            if rep == 1:
-                ent[k + m] = np.uint32(idx[i] - b) | (q << 16)
+    n = _row_tail(idx, w, k0, k1, wmax, ent, 0, False)
+    head = 1 if n < 0xFFFF else 2
+    if write:
+        q0 = max(np.uint32(round(FRAC_ONE * np.float64(w[k0]) / wmax)), np.uint32(1))
+        ent[k] = np.uint32(min(n, 0xFFFF)) | (q0 << 16)
+        if head == 2:
+            ent[k + 1] = np.uint32(n)
+        _row_tail(idx, w, k0, k1, wmax, ent, k + head, True)
+    return head + n
+
+
+@nb.njit(cache=True, inline="always")
+def _row_tail(idx, w, k0, k1, wmax, ent, k, write):
+    """The entries after a row's head (its texels ``k0 + 1:k1``), into ``ent[k:]``
+    when ``write``; returns how many, rebase entries included."""
+    m = 0
+    b = np.int64(idx[k0])
+    for i in range(k0 + 1, k1):
+        q = np.uint32(round(FRAC_ONE * np.float64(w[i]) / wmax))
+        if q == 0:
+            continue
+        while idx[i] - b > 0xFFFF:
+            step = min((idx[i] - b) >> 16, 0xFFFF)
+            if write:
+                ent[k + m] = np.uint32(step)
+            b += step << 16
             m += 1
-        n = m
-    return n + (1 if n < 0xFFFF else 2)
+        if write:
+            ent[k + m] = np.uint32(idx[i] - b) | (q << 16)
+        m += 1
+    return m
 
 
 @nb.njit(parallel=True, cache=True)
