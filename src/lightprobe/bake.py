@@ -33,6 +33,7 @@ from .io.images import atomic_write, write_image, write_text
 from .io.ktx1 import write_ktx1
 from .io.ktx2 import write_ktx2
 from .io.maps import save, save_cube_mips
+from .io.pixelformats import rgb_channels
 from .lighting import sh
 from .lighting.brdf_lut import dfg_lut
 from .lighting.prefilter import prefilter
@@ -350,12 +351,10 @@ def bake(
 
 
 def _rgb(env: EnvMap) -> EnvMap:
-    """``env`` with three channels: grey spread to RGB, alpha dropped."""
-    c = env.channels
-    if c == 3:
+    """``env`` with three channels (:func:`~lightprobe.io.pixelformats.rgb_channels`)."""
+    if env.channels == 3:
         return env
-    faces = env.faces[..., :1].repeat(3, axis=-1) if c <= 2 else env.faces[..., :3]
-    return EnvMap(faces, env.projection, env.frame)
+    return EnvMap(rgb_channels(env.faces), env.projection, env.frame)
 
 
 def _filament_sh(coeffs: np.ndarray, window: np.ndarray) -> str:

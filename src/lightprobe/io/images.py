@@ -29,6 +29,7 @@ import OpenImageIO as oiio
 from ..errors import LightprobeError, LightprobeWarning
 from ..tonemap import TONEMAPS, linear_to_srgb, srgb_to_linear
 from ..tonemap import tonemap as apply_tonemap
+from .pixelformats import rgb_channels
 
 READ_EXTENSIONS = (".exr", ".hdr", ".pfm", ".png", ".jpg", ".jpeg", ".tif", ".tiff")
 
@@ -288,7 +289,7 @@ def write_image(
             f"{name}: pixels must be an (H, W, C) array, got shape {tuple(pixels.shape)}"
         )
     if ext == ".hdr" and pixels.shape[2] == 1:  # Radiance RGBE is RGB: grey is R = G = B
-        pixels = np.repeat(pixels, 3, axis=2)
+        pixels = rgb_channels(pixels)
     h, w, c = pixels.shape
     counts = _CHANNEL_COUNTS.get(ext, (1, 2, 3, 4))
     if c not in counts:

@@ -80,12 +80,13 @@ def _rgba(x: np.ndarray, alpha: float = 1.0) -> np.ndarray:
     c = x.shape[-1]
     if c == 4:
         return x
-    rgb = np.repeat(x[..., :1], 3, -1) if c in (1, 2) else x[..., :3]
     a = x[..., 1:2] if c == 2 else np.full(x.shape[:-1] + (1,), alpha, x.dtype)
-    return np.concatenate([rgb, a], axis=-1)
+    return np.concatenate([rgb_channels(x), a], axis=-1)
 
 
-def _rgb(x: np.ndarray) -> np.ndarray:
+def rgb_channels(x: np.ndarray) -> np.ndarray:
+    """(..., C) to (..., 3): grey (1 channel, or grey and alpha) spread to RGB,
+    alpha dropped."""
     return np.repeat(x[..., :1], 3, -1) if x.shape[-1] < 3 else x[..., :3]
 
 
@@ -146,7 +147,7 @@ def _small_float_value(code: np.ndarray, mbits: int) -> np.ndarray:
 
 def encode_rg11b10(x: np.ndarray, what: str = "texels") -> np.ndarray:
     """(..., C) float to (..., 4) bytes of B10G11R11_UFLOAT_PACK32 (R in bits 0-10)."""
-    x = _rgb(np.asarray(x, np.float32))
+    x = rgb_channels(np.asarray(x, np.float32))
     x = _clamp(x, 0.0, np.array([UF11_MAX, UF11_MAX, UF10_MAX], np.float32), "rg11b10f", what)
     r, g, b = _small_float(x[..., 0], 6), _small_float(x[..., 1], 6), _small_float(x[..., 2], 5)
     return _bytes((r | (g << 11) | (b << 22)).astype(np.uint32)[..., None])
@@ -166,7 +167,8 @@ def decode_rg11b10(data: np.ndarray) -> np.ndarray:
 
 def encode_rgb9e5(x: np.ndarray, what: str = "texels") -> np.ndarray:
     """(..., C) float to (..., 4) bytes of E5B9G9R9_UFLOAT_PACK32 (EXT_texture_shared_exponent)."""
-    c = _clamp(_rgb(np.asarray(x, np.float32)), 0.0, RGB9E5_MAX, "rgb9e5", what).astype(np.float64)
+    rgb = rgb_channels(np.asarray(x, np.float32))
+    c = _clamp(rgb, 0.0, RGB9E5_MAX, "rgb9e5", what).astype(np.float64)
     maxc = c.max(axis=-1)
     _, e2 = np.frexp(maxc)  # maxc = f 2^e2, f in [0.5, 1): floor(log2 maxc) = e2 - 1
     exp = np.where(maxc > 0, np.maximum(-16, e2 - 1), -16) + 1 + 15
