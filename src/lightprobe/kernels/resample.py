@@ -313,18 +313,30 @@ def column_sums(ent, corner, tap, pitch, g, n_src):
             c[j + pitch + 1] += gt * w3
             continue
         n, k0, q0 = row_head(ent, -1 - j)
-        qs = np.float64(q0)
-        for k in range(k0, k0 + n):
-            qs += ent[k] >> 16
-        if qs == 0.0:
-            continue
         b = np.int64(tap[t])
+        qs, _ = _row_extent(ent, k0, n, q0, b)
+        if qs == 0:
+            continue
         c[b] += gt * q0 / qs
         for k in range(k0, k0 + n):
             b, jk, q = entry(ent[k], b)
             if q:
                 c[jk] += gt * q / qs
     return c
+
+
+@nb.njit(cache=True, inline="always")
+def _row_extent(ent, k0, n, q0, b):
+    """A CSR row's weight total ``Σ q`` (exact, an integer) and its last texel,
+    from the ``n`` entries ``ent[k0:]`` after its head (first texel ``b``,
+    weight ``q0``)."""
+    qs, last = np.int64(q0), b
+    for k in range(k0, k0 + n):
+        b, jk, q = entry(ent[k], b)
+        if q:
+            qs += q
+            last = jk
+    return qs, last
 
 
 @intrinsic
@@ -482,20 +494,15 @@ def _row_spikes(ent, corner, tap, pitch, spk, delta, scale, t, out):
             _add_spike(spk, delta, scale, j + pitch + 1, w3, out, t)
         return
     n, k0, q0 = row_head(ent, -1 - j)
-    first = b = last = np.int64(tap[t])
-    qs = np.float32(q0)
-    for k in range(k0, k0 + n):  # the row's last texel and weight total
-        b, jk, q = entry(ent[k], b)
-        if q:
-            last = jk
-            qs += np.float32(q)
+    b = first = np.int64(tap[t])
+    qs, last = _row_extent(ent, k0, n, q0, first)
     if qs > 0 and _spike_range(spk, first, last):
-        _add_spike(spk, delta, scale, first, np.float32(q0) / qs, out, t)
-        b = first
+        inv = np.float32(1.0) / np.float32(qs)
+        _add_spike(spk, delta, scale, first, np.float32(q0) * inv, out, t)
         for k in range(k0, k0 + n):
             b, jk, q = entry(ent[k], b)
             if q:
-                _add_spike(spk, delta, scale, jk, np.float32(q) / qs, out, t)
+                _add_spike(spk, delta, scale, jk, np.float32(q) * inv, out, t)
 
 
 @nb.njit(cache=True, inline="always")
