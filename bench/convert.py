@@ -49,6 +49,9 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import yardstick  # noqa: E402  (bench/yardstick.py, beside this file)
+
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src"
 REAL_MAP = Path("/work/shared/data/latlong/rooitou_park_1k.hdr")
@@ -533,6 +536,14 @@ TOOLS = {
 }
 
 
+#: Names of the speed section's calls that are not TOOLS (the issue's yardsticks).
+YARDSTICKS = {"remap": "numba remap", "remap_pre": "numba remap, precomputed coordinates"}
+
+
+def tool_label(t: str) -> str:
+    return YARDSTICKS[t] if t in YARDSTICKS else TOOLS[t][0]
+
+
 def available_tools():
     out = ["lp"]
     if py360convert is not None:
@@ -656,6 +667,11 @@ def worker(spec: str) -> None:
         setup()
     x = np.load(a["input"])
     fn = case_call(tool, case)
+    if a.get("numba_up"):
+        # numba's runtime started by an unrelated cached parallel kernel, as in
+        # any process that has run numba code before: the first call's peak
+        # is then lightprobe's own (kernel loads, plan, conversion).
+        yardstick.coords(1, 2, 4)
     gc.collect()
     _reset_peak()
     hwm0 = _status_kb("VmHWM")
@@ -688,8 +704,8 @@ def worker(spec: str) -> None:
     )
 
 
-def run_worker(case, tool, path, timeout=900):
-    spec = json.dumps({"case": case[0], "tool": tool, "input": str(path)})
+def run_worker(case, tool, path, timeout=900, numba_up=False):
+    spec = json.dumps({"case": case[0], "tool": tool, "input": str(path), "numba_up": numba_up})
     # Fixed glibc thresholds: large blocks are mmapped and returned to the OS when
     # freed, so RSS after a call is live memory and the warm call's peak is not
     # hidden by heap pages the first call left behind.
@@ -816,9 +832,15 @@ def speed(cases, tools, maps, repeats, tmp, log):
                 os.environ["LIGHTPROBE_CACHE"] = saved
         lp_clear()
         calls = {t: case_call(t, case) for t in ct}
+        if sk == "latlong" and dk == "cube":  # the issue's yardsticks, in the same rounds
+            xy = yardstick.coords(dsize, ssize // 2, ssize)
+            calls["remap"] = lambda x, n=dsize: yardstick.remap(x, n)
+            calls["remap_pre"] = lambda x, xy=xy: yardstick.remap_coords(x, xy)
+            native["remap"] = native["remap_pre"] = src
+        ct = list(calls)
         samples = {t: [] for t in ct}
         for t in ct:  # warm-up: peers build their own coordinate caches here
-            if TOOLS[t][7]:
+            if t in TOOLS and TOOLS[t][7]:
                 TOOLS[t][7]()
             out = np.asarray(calls[t](native[t]))
             if not np.isfinite(out).all():
@@ -834,7 +856,7 @@ def speed(cases, tools, maps, repeats, tmp, log):
         n = repeats if ssize <= 2048 and dsize <= 2048 else max(5, repeats - 2)
         for _ in range(n):  # interleaved rounds: machine noise hits every tool alike
             for t in ct:
-                if TOOLS[t][7]:
+                if t in TOOLS and TOOLS[t][7]:
                     TOOLS[t][7]()  # py360convert: select the backend (samplers stay cached)
                 gc.collect()
                 ms, _ = now_ms(calls[t], native[t])
@@ -847,7 +869,8 @@ def speed(cases, tools, maps, repeats, tmp, log):
         r["alone"] = statistics.median(now_ms(calls["lp"], native["lp"])[0] for _ in range(n))
         results[key] = r
         log(
-            f"  timed {label}: " + ", ".join(f"{TOOLS[t][0]} {fmt_ms(r['warm'][t])} ms" for t in ct)
+            f"  timed {label}: "
+            + ", ".join(f"{tool_label(t)} {fmt_ms(r['warm'][t])} ms" for t in ct)
         )
     rows = []
     for case in cases:
@@ -859,6 +882,8 @@ def speed(cases, tools, maps, repeats, tmp, log):
         for t in ("p360", "p360cv", "sky"):
             v = r["warm"].get(t)
             row.append(fmt_x(v / lp) if v is not None else "n/a")
+        pre = r["warm"].get("remap_pre")
+        row += [fmt_ms(r["warm"].get("remap")), fmt_ms(pre), fmt_x(pre and pre / lp)]
         row.append(r["n"])
         rows.append(row)
     log("")
@@ -875,12 +900,17 @@ def speed(cases, tools, maps, repeats, tmp, log):
                 "vs scipy",
                 "vs cv2",
                 "vs sky",
+                "remap",
+                "remap pre",
+                "vs pre",
                 "N",
             ],
             rows,
             title="Speed: milliseconds, median of N interleaved warm repeats (lp alone: N "
             "more, back to back; lp cold: once, plan caches cleared); "
-            "'vs X' = X ms / lightprobe warm ms",
+            "'vs X' = X ms / lightprobe warm ms; remap / remap pre: issue 2's yardsticks "
+            "(bench/yardstick.py: a plain numba remap, 23 ms when the issue was filed, and "
+            "one from precomputed coordinates, 10 ms), in the same rounds",
         )
     )
     return results, inputs
@@ -893,9 +923,11 @@ def memory(cases, tools, inputs, log):
         for t in case_tools(case, tools):
             r = run_worker(case, t, inputs[(case[0], t)])
             if "error" in r:
-                rows.append([case[1], TOOLS[t][0], "error", r["error"][:60], "", "", "", ""])
+                rows.append([case[1], TOOLS[t][0], "error", r["error"][:60], *[""] * 6])
                 continue
             fk, wk = r["first_kb"] / 1024, r["warm_kb"]
+            up = run_worker(case, t, inputs[(case[0], t)], numba_up=True) if t == "lp" else {}
+            uk = up.get("first_kb", 0) / 1024
             rows.append(
                 [
                     case[1],
@@ -903,13 +935,15 @@ def memory(cases, tools, inputs, log):
                     fmt_ms(r["first_ms"]),
                     f"{fk:.0f}",
                     f"{fk / inout:.1f}x",
+                    f"{uk:.0f}" if uk else "n/a",
+                    f"{uk / inout:.1f}x" if uk else "n/a",
                     f"{r['kept_kb'] / 1024:.0f}",
                     "n/a" if wk is None else f"{wk / 1024:.0f}",
                     "n/a" if wk is None else f"{wk / 1024 / inout:.1f}x",
                 ]
             )
         rows.append(
-            [case[1], "(input + output, float32 RGB)", "", f"{inout:.0f}", "1.0x", "", "", ""]
+            [case[1], "(input + output, float32 RGB)", "", f"{inout:.0f}", "1.0x", *[""] * 5]
         )
     log("")
     log(
@@ -920,6 +954,8 @@ def memory(cases, tools, inputs, log):
                 "1st call ms",
                 "1st peak MB",
                 "/(in+out)",
+                "numba up MB",
+                "/(in+out)",
                 "kept MB",
                 "warm peak MB",
                 "/(in+out)",
@@ -927,8 +963,9 @@ def memory(cases, tools, inputs, log):
             rows,
             title="Memory: fresh subprocess per row; peak-RSS increase (VmHWM) over the "
             "process after imports + input load; '1st' = first call (numba cache load, "
-            "plan / sampler build), 'kept' = RSS still held after it (caches), 'warm' "
-            "= peak of a second call over the RSS before it",
+            "plan / sampler build), 'numba up' = the same in a process whose numba "
+            "runtime an unrelated kernel has started, 'kept' = RSS still held after it "
+            "(caches), 'warm' = peak of a second call over the RSS before it",
         )
     )
 

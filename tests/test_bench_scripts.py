@@ -18,3 +18,28 @@ def test_operator_anatomy_runs():
     assert r.returncode == 0, r.stderr
     for line in ("resample", "statistics pass", "operator, source in L2", "plan read + output"):
         assert line in r.stdout, r.stdout
+
+
+def test_yardstick_remaps_are_gl_cubes(monkeypatch):
+    """The issue's yardsticks time real lookups: both give the GL cube of a smooth
+    map (DESIGN.md §2 frame), checked against directions computed here."""
+    import numpy as np
+
+    from lightprobe.projections import Cube, LatLong
+
+    monkeypatch.syspath_prepend(str(BENCH))
+    import yardstick as ys
+
+    w, n = 256, 32
+    d_ll, _ = LatLong().directions(LatLong().shape(w))
+
+    def f(d):  # smooth, positive, different in every axis
+        return np.stack([2 + d[..., 0], 2 + 0.5 * d[..., 1], 2 - d[..., 2] * d[..., 0]], -1)
+
+    img = f(d_ll[0]).astype(np.float32)
+    d_cube, _ = Cube().directions(Cube().shape(n))
+    want = f(d_cube)
+    xy = ys.coords(n, w // 2, w)
+    for got in (ys.remap(img, n), ys.remap_coords(img, xy)):
+        assert got.shape == (6, n, n, 3) and got.dtype == np.float32
+        assert np.abs(got - want).max() / np.abs(want).max() < 2e-3
