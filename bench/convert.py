@@ -107,11 +107,10 @@ except ImportError:  # pragma: no cover
 
 
 # ------------------------------------------------------- GL cube geometry
-# Written from the DESIGN.md §2 table, independently of lightprobe's code.
-# direction = ma * AXIS + sc * S + tc * T; column s = (sc + 1)/2, row t = (tc + 1)/2.
-GL_AXIS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
-GL_S = np.array([[0, 0, -1], [0, 0, 1], [1, 0, 0], [1, 0, 0], [1, 0, 0], [-1, 0, 0]], float)
-GL_T = np.array([[0, -1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1], [0, -1, 0], [0, -1, 0]], float)
+# The GL face table (bench/yardstick.py, written from DESIGN.md §2 independently
+# of lightprobe's code): direction = ma * AXIS + sc * S + tc * T; column
+# s = (sc + 1)/2, row t = (tc + 1)/2.
+GL_AXIS, GL_S, GL_T = yardstick.GL_AXIS, yardstick.GL_S, yardstick.GL_T
 GL_NAMES = ["+X", "-X", "+Y", "-Y", "+Z", "-Z"]
 
 

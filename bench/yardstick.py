@@ -24,19 +24,21 @@ import math
 import numba as nb
 import numpy as np
 
-# direction = AXIS + sc S + tc T for face texel (column s, row t); DESIGN.md §2.
-_AXIS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], np.float64)
-_S = np.array([[0, 0, -1], [0, 0, 1], [1, 0, 0], [1, 0, 0], [1, 0, 0], [-1, 0, 0]], np.float64)
-_T = np.array([[0, -1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1], [0, -1, 0], [0, -1, 0]], np.float64)
+# The GL cube faces, written from the DESIGN.md §2 table independently of
+# lightprobe's code (bench/convert.py uses them too): face f's texel at
+# column s = (sc + 1) / 2, row t = (tc + 1) / 2 looks along AXIS + sc S + tc T.
+GL_AXIS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
+GL_S = np.array([[0, 0, -1], [0, 0, 1], [1, 0, 0], [1, 0, 0], [1, 0, 0], [-1, 0, 0]], float)
+GL_T = np.array([[0, -1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1], [0, -1, 0], [0, -1, 0]], float)
 
 
 @nb.njit(cache=True, inline="always")
 def _source_xy(f, y, x, n, h, w):
     """Continuous lat-long texel coordinates (texel centres at +0.5) of cube texel ``(f, y, x)``."""
     sc, tc = (2.0 * x + 1.0) / n - 1.0, (2.0 * y + 1.0) / n - 1.0
-    dx = _AXIS[f, 0] + sc * _S[f, 0] + tc * _T[f, 0]
-    dy = _AXIS[f, 1] + sc * _S[f, 1] + tc * _T[f, 1]
-    dz = _AXIS[f, 2] + sc * _S[f, 2] + tc * _T[f, 2]
+    dx = GL_AXIS[f, 0] + sc * GL_S[f, 0] + tc * GL_T[f, 0]
+    dy = GL_AXIS[f, 1] + sc * GL_S[f, 1] + tc * GL_T[f, 1]
+    dz = GL_AXIS[f, 2] + sc * GL_S[f, 2] + tc * GL_T[f, 2]
     r = math.sqrt(dx * dx + dy * dy + dz * dz)
     px = (math.atan2(dx, -dz) / (2.0 * math.pi) + 0.5) * w - 0.5
     py = math.acos(min(max(dy / r, -1.0), 1.0)) / math.pi * h - 0.5
