@@ -416,7 +416,15 @@ def test_compact_plan_rows_are_the_operator():
     ent, corner, tap = rs._compact(ptr, idx, w, pitch)
     assert np.count_nonzero(corner >= 0) == 16
     heads = -1 - corner[corner < 0]
-    assert np.count_nonzero(ent[heads] & 0xFFFF == 0xFFFF) == 1  # the long row
+    code = ent[heads] & 0xFFFF
+    assert np.count_nonzero(code == 0xFFFF) == 1  # the long row
+    # A row is marked plain exactly when no entry after its head is a rebase.
+    rebases = [
+        bool(np.any(ent[k0 : k0 + n] >> 16 == 0))
+        for n, k0, _ in (kr.row_head(ent, int(h)) for h in heads)
+    ]
+    assert [not kr.row_plain(ent, int(h)) for h in heads] == rebases
+    assert 0 < sum(rebases) < len(rebases)
     data = rng.random((n_src, 3), np.float32) + 0.5
     out = np.empty((ptr.size - 1, 3), np.float32)
     none = np.empty(0, np.int64), np.empty((0, 3), np.float32)

@@ -24,7 +24,7 @@ import numpy as np
 #: Plans with fewer output texels than this are not written to disk (a 128² disc
 #: or a 64² cube is; building one takes 0.1–0.5 s, reading it back milliseconds).
 MIN_TEXELS = 1 << 14
-_FORMAT = 3
+_FORMAT = 4  # 4: a CSR head marks rows without rebase entries
 
 
 def cache_dir() -> Path | None:

@@ -16,7 +16,7 @@ import numba as nb
 import numpy as np
 
 from .projections import ANGULAR, PARABOLOID, SPHERE, from_uv, to_uv
-from .resample import FRAC_ONE, corner_weights
+from .resample import FRAC_ONE, PLAIN, corner_weights
 
 
 @nb.njit(cache=True, inline="always")
@@ -446,11 +446,12 @@ def _encoded_row(idx, w, k0, k1, ent, k, write):
     wmax = np.float32(0.0)
     for i in range(k0, k1):
         wmax = max(wmax, w[i])
-    n = _row_tail(idx, w, k0, k1, wmax, ent, 0, False)
-    head = 1 if n < 0xFFFF else 2
+    n, rebased = _row_tail(idx, w, k0, k1, wmax, ent, 0, False)
+    code = n + PLAIN if rebased else n  # the head's length code (see row_head)
+    head = 1 if (code < 0xFFFF if rebased else code < PLAIN) else 2
     if write:
         q0 = max(np.uint32(round(FRAC_ONE * np.float64(w[k0]) / wmax)), np.uint32(1))
-        ent[k] = np.uint32(min(n, 0xFFFF)) | (q0 << 16)
+        ent[k] = np.uint32(code if head == 1 else 0xFFFF) | (q0 << 16)
         if head == 2:
             ent[k + 1] = np.uint32(n)
         _row_tail(idx, w, k0, k1, wmax, ent, k + head, True)
@@ -460,8 +461,10 @@ def _encoded_row(idx, w, k0, k1, ent, k, write):
 @nb.njit(cache=True, inline="always")
 def _row_tail(idx, w, k0, k1, wmax, ent, k, write):
     """The entries after a row's head (its texels ``k0 + 1:k1``), into ``ent[k:]``
-    when ``write``; returns how many, rebase entries included."""
+    when ``write``; returns how many, rebase entries included, and whether
+    there is one."""
     m = 0
+    rebased = False
     b = np.int64(idx[k0])
     for i in range(k0 + 1, k1):
         q = np.uint32(round(FRAC_ONE * np.float64(w[i]) / wmax))
@@ -473,10 +476,11 @@ def _row_tail(idx, w, k0, k1, wmax, ent, k, write):
                 ent[k + m] = np.uint32(step)
             b += step << 16
             m += 1
+            rebased = True
         if write:
             ent[k + m] = np.uint32(idx[i] - b) | (q << 16)
         m += 1
-    return m
+    return m, rebased
 
 
 @nb.njit(parallel=True, cache=True)

@@ -287,15 +287,28 @@ def row_head(ent, k):
     weight ``q0`` and its ``n`` further entries ``ent[k':k' + n]``.
 
     The head is the first texel's entry, whose offset is always 0, so its
-    offset bits hold ``n`` instead; ``n = 0xFFFF`` there means the row is
-    longer and ``n`` is the next entry.  An empty row (a texel outside a
-    disc) is a head of ``q0 = 0, n = 0``.
+    offset bits hold the row's length instead: ``n`` below ``PLAIN`` for a
+    row without rebase entries (:func:`row_plain`), ``PLAIN + n`` for one
+    with them, ``0xFFFF`` for a row longer than that, whose ``n`` is the
+    next entry.  An empty row (a texel outside a disc) is a head of
+    ``q0 = 0, n = 0``.
     """
     e = ent[k]
-    n = np.int64(e & 0xFFFF)
-    if n == 0xFFFF:
+    code = np.int64(e & 0xFFFF)
+    if code == 0xFFFF:
         return np.int64(ent[k + 1]), k + 2, e >> 16
-    return n, k + 1, e >> 16
+    return code & (PLAIN - 1), k + 1, e >> 16
+
+
+#: Head codes from here up mark a row with rebase entries (see :func:`row_head`).
+PLAIN = 0x8000
+
+
+@nb.njit(cache=True, inline="always")
+def row_plain(ent, k):
+    """Whether the row whose head is ``ent[k]`` has no rebase entry: every
+    entry after the head is then a texel, read without a branch."""
+    return (ent[k] & 0xFFFF) < PLAIN
 
 
 @nb.njit(cache=True)
@@ -441,18 +454,33 @@ def _tap_rgb(data, j, pitch, tap, t):
 
 @nb.njit(cache=True, inline="always")
 def _csr_rgb(ent, data, head, b):
-    """The CSR row at ``ent[head]``, first texel ``b``, applied to RGB ``data``, unscaled."""
+    """The CSR row at ``ent[head]``, first texel ``b``, applied to RGB ``data``, unscaled.
+
+    A row without rebase entries (nearly all: none of a 2k lat-long to a 512
+    cube, 800 of a million to a 1024 sphere) runs a loop without branches,
+    7 % faster over the whole operator than testing each entry for a rebase
+    (same process, interleaved: 17.7 -> 16.4 ms and 24.4 -> 22.6 ms)."""
     n, k0, q0 = row_head(ent, head)
     qs = np.float32(q0)
     s0, s1, s2 = qs * data[b, 0], qs * data[b, 1], qs * data[b, 2]
-    for k in range(k0, k0 + n):
-        b, jk, q = entry(ent[k], b)
-        if q:
-            wk = np.float32(q)
+    if row_plain(ent, head):
+        for k in range(k0, k0 + n):
+            e = ent[k]
+            jk = b + np.int64(e & 0xFFFF)
+            wk = np.float32(e >> 16)
             s0 += wk * data[jk, 0]
             s1 += wk * data[jk, 1]
             s2 += wk * data[jk, 2]
             qs += wk
+    else:
+        for k in range(k0, k0 + n):
+            b, jk, q = entry(ent[k], b)
+            if q:
+                wk = np.float32(q)
+                s0 += wk * data[jk, 0]
+                s1 += wk * data[jk, 1]
+                s2 += wk * data[jk, 2]
+                qs += wk
     inv = np.float32(1.0) / max(qs, np.float32(1.0))
     return s0 * inv, s1 * inv, s2 * inv
 
