@@ -456,10 +456,11 @@ def _tap_rgb(data, j, pitch, tap, t):
 def _csr_rgb(ent, data, head, b):
     """The CSR row at ``ent[head]``, first texel ``b``, applied to RGB ``data``, unscaled.
 
-    A row without rebase entries (nearly all: none of a 2k lat-long to a 512
-    cube, 800 of a million to a 1024 sphere) runs a loop without branches,
-    7 % faster over the whole operator than testing each entry for a rebase
-    (same process, interleaved: 17.7 -> 16.4 ms and 24.4 -> 22.6 ms)."""
+    A row without rebase entries (nearly all: every row of a 2k lat-long to
+    a 512 cube, all but 800 of a million to a 1024 sphere) runs a loop
+    without branches: the operator is 4-7 % faster than when every entry is
+    tested for a rebase (same process, interleaved: 15.9 -> 15.2 ms for the
+    cube, 24.0 -> 22.4 ms for the sphere)."""
     n, k0, q0 = row_head(ent, head)
     qs = np.float32(q0)
     s0, s1, s2 = qs * data[b, 0], qs * data[b, 1], qs * data[b, 2]
