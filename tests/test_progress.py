@@ -78,3 +78,31 @@ def test_a_command_off_a_terminal_imports_neither_rich_nor_pillow(tmp_path):
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
     assert r.stdout.split() == ["0", "False", "False"], r.stderr
+
+
+def test_reference_render_reports_its_parts_and_keeps_its_streams(monkeypatch):
+    """The Monte Carlo reference shades in parts and reports after each; point
+    i keeps the random stream of (seed, i), so the parts change nothing."""
+    from lightprobe.render import reference as rr
+    from lightprobe.render.camera import Camera
+    from lightprobe.render.materials import Material
+    from lightprobe.render.mesh import builtin
+    from lightprobe.render.raster import transform_matrix
+    from lightprobe.render.renderer import Instance, Scene, render
+    from lightprobe.render.shading import Lighting
+
+    env = lp.EnvMap.from_function(lambda d: 1 + np.maximum(d[..., 1:2], 0) * 4, "latlong", 32)
+    objects = [  # a glossy sphere and a diffuse cube beside it: two parts of the shading
+        Instance(
+            builtin("sphere"), Material("plastic", roughness=0.4), transform_matrix((-1, 0, 0))
+        ),
+        Instance(builtin("cube"), Material("diffuse"), transform_matrix((1.2, 0, 0), None, 0.7)),
+    ]
+    scene = Scene(objects, Lighting(env), Camera(eye=(0, 0, 5)))
+    whole = render(scene, 24, 24, reference=8)
+    monkeypatch.setattr(rr, "_PART_SAMPLES", 8 * 37)  # parts of 37 points
+    seen = []
+    with progress.reporting(seen.append):
+        parts = render(scene, 24, 24, reference=8)
+    np.testing.assert_array_equal(parts, whole)
+    assert len(seen) > 5 and np.all(np.diff(seen) > 0) and seen[-1] == 1.0

@@ -277,6 +277,7 @@ def shade(
     alpha,
     spp,
     seed,
+    first,
     ks,
     correlated,
     rad,
@@ -296,7 +297,8 @@ def shade(
 
     ``has_light`` false (a black map) drops the first term (``w_b = 1``).
     Sample ``k`` of point ``i`` takes the ``k``-th R2 point (environment) and
-    R3 point (lobe choice, direction) of the shifts drawn for ``(seed, i)``.
+    R3 point (lobe choice, direction) of the shifts drawn for ``(seed, i)``,
+    ``i`` counted from ``first`` (so a caller may shade its points in parts).
     """
     for i in nb.prange(normal.shape[0]):
         nx, ny, nz = normal[i, 0], normal[i, 1], normal[i, 2]
@@ -314,7 +316,7 @@ def shade(
         f0r, f0g, f0b = f0[i, 0], f0[i, 1], f0[i, 2]
         a = alpha[i]
         p = lobe_probability(vz, dr, dg, db, f0r, f0g, f0b, ks)
-        state = seed_state(seed, i)
+        state = seed_state(seed, first + i)
         state, e1 = next_uniform(state)
         state, e2 = next_uniform(state)
         state, b0 = next_uniform(state)

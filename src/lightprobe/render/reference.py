@@ -39,6 +39,7 @@ from .. import resample as rs
 from ..envmap import EnvMap
 from ..errors import LightprobeError
 from ..kernels import reference as kr
+from ..progress import report
 from ..projections import LatLong
 from ..stats import luminance
 
@@ -48,6 +49,8 @@ MAX_TABLE_SIZE = 2048
 MIN_ALPHA = 1e-4
 #: Most samples per shading point.
 MAX_SPP = 1 << 24
+#: Samples in one part of :func:`shade_reference` (progress is reported after each).
+_PART_SAMPLES = 1 << 20
 
 
 class EnvSampler:
@@ -336,21 +339,29 @@ def shade_reference(
     diffuse = np.ascontiguousarray((1.0 - metal[:, None]) * base)
     alpha = np.maximum(rough * rough, MIN_ALPHA)
     out = np.empty((p, 3))
-    kr.shade(
-        normal,
-        np.ascontiguousarray(view),
-        diffuse,
-        np.ascontiguousarray(f0),
-        alpha,
-        int(spp),
-        int(seed),
-        1.0 if specular else 0.0,
-        bool(correlated),
-        sampler._rad,
-        sampler._light,
-        sampler.has_light,
-        out,
-    )
+    view, f0 = np.ascontiguousarray(view), np.ascontiguousarray(f0)
+    # In parts of about _PART_SAMPLES samples, reporting progress after each;
+    # point i keeps the stream of (seed, i) whatever the parts.
+    step = max(1, _PART_SAMPLES // int(spp))
+    for a in range(0, p, step):
+        b = min(a + step, p)
+        kr.shade(
+            normal[a:b],
+            view[a:b],
+            diffuse[a:b],
+            f0[a:b],
+            alpha[a:b],
+            int(spp),
+            int(seed),
+            a,
+            1.0 if specular else 0.0,
+            bool(correlated),
+            sampler._rad,
+            sampler._light,
+            sampler.has_light,
+            out[a:b],
+        )
+        report(b / p)
     return out.astype(np.float32)
 
 

@@ -19,6 +19,7 @@ import numpy as np
 
 from ..errors import LightprobeError
 from ..io.images import check_memory
+from ..progress import span
 from .camera import Camera
 from .materials import Material
 from .mesh import Mesh
@@ -185,12 +186,16 @@ def _shade(world: World, frag, objs, envs, camera, shading, reference, seed, ima
             sel = frag.obj == o
             normal[sel] = perturb(item.normal_map, normal[sel], tangent[sel], uv[sel])
     groups = _groups(envs)
+    done = 0
     for env, idx in groups:
         sel = slice(None) if len(groups) == 1 else np.isin(frag.obj, idx)
         if reference:
-            image[frag.pix[sel]] = _reference(
-                env, normal[sel], view[sel], frag.obj[sel], materials, reference, seed
-            )
+            n = len(frag.obj[sel])
+            with span(done / len(frag.obj), (done + n) / len(frag.obj)):
+                image[frag.pix[sel]] = _reference(
+                    env, normal[sel], view[sel], frag.obj[sel], materials, reference, seed
+                )
+            done += n
         else:
             env.shade(normal[sel], view[sel], frag.obj[sel], materials, image, frag.pix[sel])
 
@@ -205,27 +210,33 @@ def _groups(envs: list[Lighting]):
 
 def _reference(env: Lighting, normal, view, mat_id, materials, spp, seed) -> np.ndarray:
     """Monte Carlo radiance of the split-sum and diffuse materials (the same BRDF
-    as the split sum; diffuse without its GGX term); the mirror's exact delta."""
+    as the split sum; diffuse without its GGX term); the mirror's exact delta.
+    Progress is reported by each part's share of the points."""
     from .reference import shade_reference
 
     out = env.shade(normal, view, mat_id, materials)
     sampler = env.sampler
-    for specular in (True, False):
-        mc = np.array([m.split_sum if specular else m.kind == "diffuse" for m in materials])
-        sel = mc[mat_id]
+    sels = [
+        np.array([m.split_sum if specular else m.kind == "diffuse" for m in materials])[mat_id]
+        for specular in (True, False)
+    ]
+    total, done = max(sum(int(m.sum()) for m in sels), 1), 0
+    for specular, sel in zip((True, False), sels, strict=True):
         if not sel.any():
             continue
         ids = mat_id[sel]
-        out[sel] = shade_reference(
-            normal[sel],
-            view[sel],
-            np.array([m.base_color for m in materials])[ids],
-            np.array([m.metallic if specular else 0.0 for m in materials])[ids],
-            np.array([m.roughness if specular else 1.0 for m in materials])[ids],
-            sampler,
-            spp,
-            seed=seed,
-            f0=np.array([m.f0_rgb() for m in materials])[ids] if specular else None,
-            specular=specular,
-        )
+        with span(done / total, (done + int(sel.sum())) / total):
+            out[sel] = shade_reference(
+                normal[sel],
+                view[sel],
+                np.array([m.base_color for m in materials])[ids],
+                np.array([m.metallic if specular else 0.0 for m in materials])[ids],
+                np.array([m.roughness if specular else 1.0 for m in materials])[ids],
+                sampler,
+                spp,
+                seed=seed,
+                f0=np.array([m.f0_rgb() for m in materials])[ids] if specular else None,
+                specular=specular,
+            )
+        done += int(sel.sum())
     return out
