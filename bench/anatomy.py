@@ -14,7 +14,10 @@ repeats (so machine noise hits each alike):
   ~1 MB window: what the operator costs when no source read misses the L2;
 * ``plan read + output written``: a loop that reads every plan array once
   and writes the output, reading no source: the floor of streaming the plan;
-* ``copy of the plan's bytes``: numpy copying as many bytes, for scale.
+* ``copy of the plan's bytes``: numpy copying as many bytes, for scale;
+* ``yardstick: remap from precomputed coordinates``: issue 2's yardstick
+  (``bench/yardstick.py``, one bilinear tap a texel, no filtering), which
+  the issue measured at 10 ms: the machine's speed in this run.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import time
 
 import numba as nb
 import numpy as np
+import yardstick  # bench/yardstick.py, beside this file
 
 from lightprobe import resample as rs
 from lightprobe.kernels import resample as kr
@@ -91,6 +95,11 @@ def main(argv=None) -> None:
         "plan read + output written": lambda: _plan_stream(p.ent, p.corner, p.tap, out),
         "copy of the plan's bytes": lambda: np.copyto(copy, buf),
     }
+    if src_shape[0] == 1 and dst_shape[0] == 6:  # the yardstick is lat-long -> cube
+        xy = yardstick.coords(a.face, src_shape[1], src_shape[2])
+        fns["yardstick: remap from precomputed coordinates"] = lambda: yardstick.remap_coords(
+            data[0], xy
+        )
     ms = median_ms(fns, a.repeats)
     single = int(np.count_nonzero(p.corner >= 0))
     print(
