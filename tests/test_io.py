@@ -425,6 +425,22 @@ def test_failed_write_keeps_the_old_file(tmp_path, monkeypatch):
     assert sorted(os.listdir(tmp_path)) == ["a.png"]
 
 
+def test_directory_that_takes_no_files(tmp_path, monkeypatch):
+    """A directory that exists but makes no files (procfs answers ENOENT) is
+    not called missing."""
+    real_open = images.os.open
+
+    def no_new_files(path, flags, *args):
+        if flags & os.O_CREAT:
+            raise FileNotFoundError(2, "No such file or directory")
+        return real_open(path, flags, *args)
+
+    monkeypatch.setattr(images.os, "open", no_new_files)
+    with pytest.raises(LightprobeError, match="takes no new files"):
+        write_image(tmp_path / "a.exr", hdr_pixels())
+    assert os.listdir(tmp_path) == []
+
+
 def test_unwritable_directory(tmp_path):
     with pytest.raises(LightprobeError, match="does not exist"):
         write_image(tmp_path / "missing" / "a.exr", hdr_pixels())

@@ -260,7 +260,10 @@ def _check_output_size(proj, size, channels, max_memory, src=None):
 @click.argument("out", metavar="OUT", type=click.Path(dir_okay=False))
 @click.option("--to", "dst", type=_PROJ, required=True, help="Output projection.")
 @click.option("--size", help="Lat-long width (2k = 2048x1024), cube face edge, or side.")
-@click.option("--rotate", help="yaw,pitch,roll in degrees: R = Ry(yaw) Rx(pitch) Rz(roll).")
+@click.option(
+    "--rotate",
+    help="yaw,pitch,roll in degrees: R = Ry(yaw) Rx(pitch) Rz(roll); missing trailing ones are 0.",
+)
 @click.option("--basis", help="Sphere/angular output basis: forward,up (e.g. -z,+y).")
 @_common_in
 @_common_out

@@ -455,6 +455,8 @@ def atomic_write(path: str | os.PathLike, writer, name: str | None = None) -> No
     try:
         os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
     except FileNotFoundError as e:
+        if p.parent.is_dir():  # a file system that makes no files there (/proc, /sys)
+            raise LightprobeError(f"{name}: cannot write, {p.parent} takes no new files") from e
         raise LightprobeError(f"{name}: cannot write, directory {p.parent} does not exist") from e
     except PermissionError as e:
         raise LightprobeError(f"{name}: cannot write, permission denied in {p.parent}") from e
