@@ -635,7 +635,7 @@ BAD = {
     "size text": ("convert in.exr out.exr --to cube --size big", ("big",), 1),
     "nan inf negative": (
         "convert nonfinite.exr out.exr --to cube",
-        ("nonfinite.exr", "1 NaN", "1 +Inf", "2 negative"),
+        ("nonfinite.exr", "1 NaN", "1 +Inf", "2 negative", "--nonfinite"),
         1,
     ),
     "max memory 1M": (

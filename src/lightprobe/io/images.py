@@ -542,8 +542,8 @@ def check_finite(pixels: np.ndarray, policy: str = "error", name: str = "pixels"
     listed = ", ".join(found[:-1]) + (" and " if len(found) > 1 else "") + found[-1]
     if policy == "error":
         raise LightprobeError(
-            f"{name}: has {listed} values out of {x.size}; "
-            "repair them with the 'zero' or 'clamp' policy"
+            f"{name}: has {listed} values out of {x.size}; repair them with the "
+            "'zero' or 'clamp' policy (the commands' --nonfinite option)"
         )
     top = np.max(x, where=finite, initial=0.0) if policy == "clamp" else 0.0
     out = np.nan_to_num(x, nan=0.0, posinf=top, neginf=0.0)
