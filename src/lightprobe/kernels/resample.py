@@ -281,6 +281,10 @@ def entry(e, b):
     return b, b + o, q
 
 
+#: Head codes from here up mark a row with rebase entries (see :func:`row_head`).
+PLAIN = 0x8000
+
+
 @nb.njit(cache=True, inline="always")
 def row_head(ent, k):
     """The CSR row whose head is ``ent[k]``: ``(n, k', q0)``, its first texel's
@@ -298,10 +302,6 @@ def row_head(ent, k):
     if code == 0xFFFF:
         return np.int64(ent[k + 1]), k + 2, e >> 16
     return code & (PLAIN - 1), k + 1, e >> 16
-
-
-#: Head codes from here up mark a row with rebase entries (see :func:`row_head`).
-PLAIN = 0x8000
 
 
 @nb.njit(cache=True, inline="always")
