@@ -428,6 +428,12 @@ def single_taps(ptr, idx, w, pitch, corner, tap):
 
 
 @nb.njit(cache=True, inline="always")
+def _weight_code(wi, wmax):
+    """A CSR weight as its 16-bit ``q = round(FRAC_ONE w / max w)``."""
+    return np.uint32(round(FRAC_ONE * np.float64(wi) / wmax))
+
+
+@nb.njit(cache=True, inline="always")
 def _encoded_row(idx, w, k0, k1, ent, k, write):
     """Entries ``k0:k1`` of a CSR row as a head and
     :func:`~lightprobe.kernels.resample.entry` codes (see
@@ -450,7 +456,7 @@ def _encoded_row(idx, w, k0, k1, ent, k, write):
     code = n + PLAIN if rebased else n  # the head's length code (see row_head)
     head = 1 if (code < 0xFFFF if rebased else code < PLAIN) else 2
     if write:
-        q0 = max(np.uint32(round(FRAC_ONE * np.float64(w[k0]) / wmax)), np.uint32(1))
+        q0 = max(_weight_code(w[k0], wmax), np.uint32(1))
         ent[k] = np.uint32(code if head == 1 else 0xFFFF) | (q0 << 16)
         if head == 2:
             ent[k + 1] = np.uint32(n)
@@ -467,7 +473,7 @@ def _row_tail(idx, w, k0, k1, wmax, ent, k, write):
     rebased = False
     b = np.int64(idx[k0])
     for i in range(k0 + 1, k1):
-        q = np.uint32(round(FRAC_ONE * np.float64(w[i]) / wmax))
+        q = _weight_code(w[i], wmax)
         if q == 0:
             continue
         while idx[i] - b > 0xFFFF:
