@@ -220,12 +220,13 @@ def _reference(env: Lighting, normal, view, mat_id, materials, spp, seed) -> np.
         np.array([m.split_sum if specular else m.kind == "diffuse" for m in materials])[mat_id]
         for specular in (True, False)
     ]
-    total, done = max(sum(int(m.sum()) for m in sels), 1), 0
-    for specular, sel in zip((True, False), sels, strict=True):
-        if not sel.any():
+    counts = [int(np.count_nonzero(sel)) for sel in sels]
+    total, done = max(sum(counts), 1), 0
+    for specular, sel, n in zip((True, False), sels, counts, strict=True):
+        if not n:
             continue
         ids = mat_id[sel]
-        with span(done / total, (done + int(sel.sum())) / total):
+        with span(done / total, (done + n) / total):
             out[sel] = shade_reference(
                 normal[sel],
                 view[sel],
@@ -238,5 +239,5 @@ def _reference(env: Lighting, normal, view, mat_id, materials, spp, seed) -> np.
                 f0=np.array([m.f0_rgb() for m in materials])[ids] if specular else None,
                 specular=specular,
             )
-        done += int(sel.sum())
+        done += n
     return out
