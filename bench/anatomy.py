@@ -95,11 +95,10 @@ def main(argv=None) -> None:
         "plan read + output written": lambda: _plan_stream(p.ent, p.corner, p.tap, out),
         "copy of the plan's bytes": lambda: np.copyto(copy, buf),
     }
-    if src_shape[0] == 1 and dst_shape[0] == 6:  # the yardstick is lat-long -> cube
-        xy = yardstick.coords(a.face, src_shape[1], src_shape[2])
-        fns["yardstick: remap from precomputed coordinates"] = lambda: yardstick.remap_coords(
-            data[0], xy
-        )
+    xy = yardstick.coords(a.face, src_shape[1], src_shape[2])
+    fns["yardstick: remap from precomputed coordinates"] = lambda: yardstick.remap_coords(
+        data[0], xy
+    )
     ms = median_ms(fns, a.repeats)
     single = int(np.count_nonzero(p.corner >= 0))
     print(
