@@ -30,8 +30,6 @@ from lightprobe.frames import (
 
 PI = math.pi
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
-if not DATA.is_dir():
-    DATA = Path("/work/shared/data")
 
 # --------------------------------------------------------------------------
 # Our conventions, from the README's Conventions (written out, not imported).
