@@ -5,10 +5,11 @@ callers in :mod:`lightprobe.resample`.
 
 import functools
 import hashlib
+import os
 from pathlib import Path
 
 import numba as nb
-from numba.core import caching, event
+from numba.core import caching, dispatcher, event
 
 from .. import notices
 
@@ -71,6 +72,60 @@ _BASES = (
 )
 if not any(c.__name__.startswith("Lightprobe") for c in caching.CacheImpl._locator_classes):
     caching.CacheImpl._locator_classes[:0] = [_package_locator(b) for b in _BASES]
+
+#: Machine code compiled when the package was installed (by the build backend,
+#: ``python -m lightprobe.warmup``): numba cache files of this package's
+#: kernels, read only, tried before the locators above.
+PREBUILT = _HERE / "_prebuilt"
+
+
+def prebuilt_wanted() -> bool:
+    """Whether kernels are looked up in :data:`PREBUILT` first: not when
+    ``LIGHTPROBE_PREBUILT=off`` (what the prebuild itself sets, and a way to
+    measure the JIT alone)."""
+    return os.environ.get("LIGHTPROBE_PREBUILT", "").lower() != "off"
+
+
+class PrebuiltFirst(caching.FunctionCache):
+    """numba's per-function disk cache, which for this package's kernels first
+    tries :data:`PREBUILT`.
+
+    An entry there is used only where numba's own index would use it: the
+    same numba version, the package stamp (:func:`package_stamp`), the
+    kernel's bytecode, its argument types and the CPU (name and features) all
+    equal.  Anything else (another CPU, an edited kernel, a type the prebuild
+    did not compile, an unreadable file) falls through to the usual
+    locators, which load and save as before; nothing is ever written to
+    :data:`PREBUILT` at run time.
+    """
+
+    def __init__(self, py_func):
+        super().__init__(py_func)
+        self._prebuilt = None
+        if isinstance(self._impl.locator, _LOCATORS) and prebuilt_wanted() and PREBUILT.is_dir():
+            self._prebuilt = caching.IndexDataCacheFile(
+                cache_path=str(PREBUILT),
+                filename_base=self._impl.filename_base,
+                source_stamp=self._impl.locator.get_source_stamp(),
+            )
+
+    def _load_overload(self, sig, target_context):
+        if self._enabled and self._prebuilt is not None:
+            try:
+                data = self._prebuilt.load(self._index_key(sig, target_context.codegen()))
+                if data is not None:
+                    return self._impl.rebuild(target_context, data)
+            except Exception:  # a damaged or foreign file: the usual cache, or the JIT
+                pass
+        return super()._load_overload(sig, target_context)
+
+
+_LOCATORS = tuple(
+    c for c in caching.CacheImpl._locator_classes if c.__name__.startswith("Lightprobe")
+)
+# njit(cache=True) makes its cache with the name from numba.core.dispatcher.
+if dispatcher.FunctionCache.__name__ in ("FunctionCache", "PrebuiltFirst"):
+    dispatcher.FunctionCache = PrebuiltFirst
 
 
 def thread_count() -> int:
