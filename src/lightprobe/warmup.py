@@ -34,16 +34,23 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-#: Tiny inputs every family starts from (``{t}`` is the family's folder).
+
+def _c(line: str) -> list[str]:
+    """A command's arguments from one line (``{t}``: the family's folder)."""
+    return line.split()
+
+
+#: Tiny inputs every family starts from.
 INPUTS = (
-    ["sky", "{t}/sky.hdr", "--size", "64"],
-    ["sky", "{t}/sky.exr", "--size", "64"],
-    ["convert", "{t}/sky.exr", "{t}/cube.exr", "--to", "cube", "--size", "16"],
+    _c("sky {t}/sky.hdr --size 64"),
+    _c("sky {t}/sky.exr --size 64"),
+    _c("convert {t}/sky.exr {t}/cube.exr --to cube --size 16"),
 )
 
 _PROJECTIONS = ("cube", "sphere", "angular", "octahedral", "paraboloid", "isocube")
 _LOBES = ("ggx", "charlie", "phong", "phongbrdf", "blinn", "blinnbrdf")
 _PRESETS = ("gltf", "filament", "threejs", "unity", "unreal", "godot", "raw")
+_MATERIALS = ("mirror", "glossy:0.3", "metal:0.4", "plastic:0.5", "diffuse")
 
 
 def _twice(*commands: list[str]) -> list[list[str]]:
@@ -56,117 +63,59 @@ def _convert() -> list[list[str]]:
     out = []
     for src in ("sky.hdr", "sky.exr"):
         for p in _PROJECTIONS:
-            out += _twice(["convert", f"{{t}}/{src}", f"{{t}}/{p}.exr", "--to", p, "--size", "16"])
+            out += _twice(_c(f"convert {{t}}/{src} {{t}}/{p}.exr --to {p} --size 16"))
     for p in _PROJECTIONS:
-        back = ["convert", f"{{t}}/{p}.exr", f"{{t}}/{p}_ll.exr", "--from", p, "--to", "latlong"]
-        out += _twice([*back, "--size", "32"])
-    out += [
-        ["convert", "{t}/sky.hdr", "{t}/sky.png", "--to", "cube", "--size", "16"],
-        ["convert", "{t}/sky.hdr", "{t}/cross.exr", "--to", "cube", "--layout", "hcross"],
-        ["convert", "{t}/sky.hdr", "{t}/rot.exr", "--to", "latlong", "--rotate", "30,10,0"],
-        ["convert", "{t}/sky.hdr", "{t}/gl.exr", "--to", "cube", "--out-convention", "gltf"],
-        ["convert", "{t}/sky.hdr", "{t}/box.ktx2", "--to", "cube", "--size", "16", "--mips", "box"],
-        ["convert", "{t}/sky.hdr", "{t}/ggx.dds", "--to", "cube", "--size", "16", "--mips", "ggx"],
-        [
-            "convert",
-            "{t}/sky.hdr",
-            "{t}/e9.ktx",
-            "--to",
-            "cube",
-            "--size",
-            "16",
-            "--format",
-            "rgb9e5",
-        ],  # fmt: skip
-        ["info", "{t}/sky.hdr"],
-        ["info", "{t}/cube.exr"],
-        ["uniformity", "--size", "16"],
+        out += _twice(_c(f"convert {{t}}/{p}.exr {{t}}/{p}_ll.exr --from {p} --to latlong"))
+    return out + [
+        _c("convert {t}/sky.hdr {t}/sky.png --to cube --size 16"),
+        _c("convert {t}/sky.hdr {t}/cross.exr --to cube --layout hcross"),
+        _c("convert {t}/sky.hdr {t}/rot.exr --to latlong --rotate 30,10,0"),
+        _c("convert {t}/sky.hdr {t}/gl.exr --to cube --out-convention gltf"),
+        _c("convert {t}/sky.hdr {t}/box.ktx2 --to cube --size 16 --mips box"),
+        _c("convert {t}/sky.hdr {t}/ggx.dds --to cube --size 16 --mips ggx"),
+        _c("convert {t}/sky.hdr {t}/e9.ktx --to cube --size 16 --format rgb9e5"),
+        _c("info {t}/sky.hdr"),
+        _c("info {t}/cube.exr"),
+        _c("uniformity --size 16"),
+        _c("pattern {t}/pattern.png --size 32"),
     ]
-    return out
 
 
 def _lighting() -> list[list[str]]:
     out = []
     for lobe in _LOBES:
-        out += _twice(["prefilter", "{t}/sky.hdr", f"{{t}}/pf_{lobe}", "--lobe", lobe,
-                       "--size", "16"])  # fmt: skip
-    out += [
-        ["prefilter", "{t}/sky.exr", "{t}/pf_exr", "--size", "16"],
-        ["prefilter", "{t}/cube.exr", "{t}/pf_cube", "--size", "16"],
-        [
-            "prefilter",
-            "{t}/sky.hdr",
-            "{t}/pf_fis",
-            "--size",
-            "16",
-            "--method",
-            "fis",
-            "--samples",
-            "16",
-        ],  # fmt: skip
-        [
-            "prefilter",
-            "{t}/sky.hdr",
-            "{t}/pf_exact",
-            "--size",
-            "4",
-            "--levels",
-            "2",
-            "--method",
-            "exact",
-        ],  # fmt: skip
-        ["prefilter", "{t}/sky.hdr", "{t}/pf_ll", "--size", "16", "--to", "latlong"],
-        ["sh", "{t}/sky.hdr"],
-        ["sh", "{t}/cube.exr", "--window", "hann", "--format", "glsl"],
-        ["irradiance", "{t}/sky.hdr", "{t}/irr.exr"],
-        ["irradiance", "{t}/sky.hdr", "{t}/irr_x.exr", "--method", "exact", "--size", "4"],
-        ["lights", "{t}/sky.hdr"],
-        ["lights", "{t}/sky.hdr", "--method", "median-cut", "--count", "4"],
-        ["sampling-table", "{t}/sky.hdr", "{t}/table.exr"],
-        ["lut", "{t}/lut.exr", "--size", "8", "--samples", "64"],
-        ["lut", "{t}/lut_ms.exr", "--size", "8", "--samples", "64", "--multiscatter"],
+        out += _twice(_c(f"prefilter {{t}}/sky.hdr {{t}}/pf_{lobe} --lobe {lobe} --size 16"))
+    return out + [
+        _c("prefilter {t}/sky.exr {t}/pf_exr --size 16"),
+        _c("prefilter {t}/cube.exr {t}/pf_cube --size 16"),
+        _c("prefilter {t}/sky.hdr {t}/pf_fis --size 16 --method fis --samples 16"),
+        _c("prefilter {t}/sky.hdr {t}/pf_exact --size 4 --levels 2 --method exact"),
+        _c("prefilter {t}/sky.hdr {t}/pf_ll --size 16 --to latlong"),
+        _c("sh {t}/sky.hdr"),
+        _c("sh {t}/cube.exr --window hann --format glsl"),
+        _c("irradiance {t}/sky.hdr {t}/irr.exr"),
+        _c("irradiance {t}/sky.hdr {t}/irr_x.exr --method exact --size 4"),
+        _c("lights {t}/sky.hdr"),
+        _c("lights {t}/sky.hdr --method median-cut --count 4"),
+        _c("sampling-table {t}/sky.hdr {t}/table.exr"),
+        _c("lut {t}/lut.exr --size 8 --samples 64"),
+        _c("lut {t}/lut_ms.exr --size 8 --samples 64 --multiscatter"),
     ]
-    return out
 
 
 def _render() -> list[list[str]]:
-    out = [["demo", "--out", "{t}/demo", "--size", "64"]]
-    for material in ("mirror", "glossy:0.3", "metal:0.4", "plastic:0.5", "diffuse"):
-        out.append(["render", "{t}/sky.hdr", "{t}/r.png", "--material", material,
-                    "--size", "24x16"])  # fmt: skip
+    out = [_c("demo --out {t}/demo --size 64")]
+    for m in _MATERIALS:
+        out.append(_c(f"render {{t}}/sky.hdr {{t}}/r.png --material {m} --size 24x16"))
     out += [
-        [
-            "render",
-            "{t}/sky.hdr",
-            "{t}/r.exr",
-            "--object",
-            "teapot",
-            "--detail",
-            "2",
-            "--size",
-            "24x16",
-            "--spp",
-            "2",
-        ],  # fmt: skip
-        ["render", "{t}/sky.hdr", "{t}/r_ref.exr", "--size", "8x8", "--reference", "4"],
-        [
-            "render",
-            "{t}/sky.hdr",
-            "{t}/r_v.png",
-            "--shading",
-            "vertex",
-            "--size",
-            "16x16",
-            "--normal-map",
-            "bumps",
-            "--fresnel",
-            "schlick",
-        ],  # fmt: skip
-        ["render", "{t}/sky.hdr", "{t}/r_b.png", "--bounces", "2", "--size", "16x16"],
+        _c("render {t}/sky.hdr {t}/r.exr --object teapot --detail 2 --size 24x16 --spp 4"),
+        _c("render {t}/sky.hdr {t}/r_ref.exr --size 8x8 --reference 4"),
+        _c("render {t}/sky.hdr {t}/r_v.png --shading vertex --size 16x16 --normal-map bumps"),
+        _c("render {t}/sky.hdr {t}/r_f.png --fresnel schlick --size 16x16"),
+        _c("render {t}/sky.hdr {t}/r_b.png --bounces 2 --size 16x16"),
     ]
     for preset in _PRESETS:
-        out.append(["bake", "{t}/sky.hdr", f"{{t}}/bake_{preset}", "--preset", preset,
-                    "--size", "16", "--samples", "16"])  # fmt: skip
+        out.append(_c(f"bake {{t}}/sky.hdr {{t}}/bake_{preset} --preset {preset} --size 16"))
     return out
 
 
@@ -175,6 +124,19 @@ FAMILIES = {"convert": _convert, "lighting": _lighting, "render": _render}
 #: How the families are shared among two processes (their compile times are
 #: about even this way: the conversion kernels are compiled in both).
 SPLIT = (("convert", "lighting"), ("render",))
+
+
+def groups(jobs: int) -> tuple[tuple[str, ...], ...]:
+    """The families each of ``jobs`` processes runs: all in one, :data:`SPLIT`
+    for two, one family each for more."""
+    if jobs <= 1:
+        return (tuple(FAMILIES),)
+    return SPLIT if jobs == 2 else tuple((name,) for name in FAMILIES)
+
+
+def default_jobs() -> int:
+    """One process per core, at most one per family."""
+    return max(1, min(os.cpu_count() or 1, len(FAMILIES)))
 
 
 @dataclass
@@ -189,6 +151,8 @@ class Result:
     failed: list[str] = field(default_factory=list)
     #: Why it stopped early, if it did ("timed out after 600 s").
     stopped: str = ""
+    #: Wall seconds of each process, by its families ("convert,lighting").
+    processes: dict[str, float] = field(default_factory=dict)
 
     def line(self) -> str:
         """One line for the installer's log."""
@@ -267,53 +231,28 @@ def merge(sources: list[Path], into: Path) -> int:
     return sum(total.values())
 
 
-def prebuild(into: Path, jobs: int = 2, timeout: float = 600.0) -> Result:
+def prebuild(into: Path, jobs: int | None = None, timeout: float = 600.0) -> Result:
     """Compile the commands' kernels into ``into`` (replaced as a whole).
 
-    Runs :data:`FAMILIES` in ``jobs`` processes (:data:`SPLIT` for two, all
-    in one for one), each with a fresh numba and plan cache, for ``timeout``
+    Runs :data:`FAMILIES` in ``jobs`` processes (:func:`groups`; default
+    :func:`default_jobs`), each with a fresh numba and plan cache, for ``timeout``
     seconds in all; whatever they compiled by then is merged into ``into``.
     The prebuilt lookup is off in those processes, so that an older
     ``into`` is not what they load.
     """
     t0 = time.perf_counter()
     result = Result()
-    groups = SPLIT if jobs >= 2 else (tuple(FAMILIES),)
-    root = Path(__file__).resolve().parents[1]
+    shares = groups(default_jobs() if jobs is None else jobs)
     into = Path(into)
     into.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="lightprobe-prebuild-") as tmp_:
         tmp = Path(tmp_)
-        procs = []
-        for i, group in enumerate(groups):
-            env = {
-                **os.environ,
-                "NUMBA_CACHE_DIR": str(tmp / f"numba{i}"),
-                "LIGHTPROBE_CACHE": str(tmp / f"plans{i}"),
-                "LIGHTPROBE_PREBUILT": "off",
-                "PYTHONPATH": os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")]),
-            }
-            cmd = [sys.executable, "-m", "lightprobe.warmup", "--worker", ",".join(group),
-                   "--folder", str(tmp / f"work{i}")]  # fmt: skip
-            log = open(tmp / f"log{i}", "w+")  # noqa: SIM115 (closed below)
-            procs.append((subprocess.Popen(cmd, env=env, stdout=log, stderr=log), log))
-        for proc, log in procs:
-            try:
-                proc.wait(timeout=max(timeout - (time.perf_counter() - t0), 1.0))
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-                result.stopped = f"timed out after {timeout:.0f} s"
-            log.seek(0)
-            lines = log.read().splitlines()
-            log.close()
-            result.failed += [ln[len("FAILED ") :] for ln in lines if ln.startswith("FAILED ")]
-            if proc.returncode not in (0, -9) and not result.stopped:
-                result.stopped = f"a warm-up process exited with {proc.returncode}"
+        procs = [_start(group, tmp / str(i)) for i, group in enumerate(shares)]
+        _wait(procs, timeout, result)
         staged = into.parent / f".{into.name}.new-{os.getpid()}"
         shutil.rmtree(staged, ignore_errors=True)
-        sources = [kernel_subfolder(tmp / f"numba{i}") for i in range(len(groups))]
-        result.entries = merge(sources, staged)
+        caches = [kernel_subfolder(tmp / str(i) / "numba") for i in range(len(procs))]
+        result.entries = merge(caches, staged)
         result.seconds = time.perf_counter() - t0
         _manifest(staged, result)
         old = into.parent / f".{into.name}.old-{os.getpid()}"
@@ -324,11 +263,60 @@ def prebuild(into: Path, jobs: int = 2, timeout: float = 600.0) -> Result:
     return result
 
 
+def _start(group: tuple[str, ...], folder: Path) -> tuple:
+    """A worker process running ``group`` with its own caches in ``folder``."""
+    root = Path(__file__).resolve().parents[1]
+    env = {
+        **os.environ,
+        "NUMBA_CACHE_DIR": str(folder / "numba"),
+        "LIGHTPROBE_CACHE": str(folder / "plans"),
+        "LIGHTPROBE_PREBUILT": "off",
+        "PYTHONPATH": os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")]),
+    }
+    folder.mkdir(parents=True)
+    cmd = [sys.executable, "-m", "lightprobe.warmup", "--worker", ",".join(group),
+           "--folder", str(folder / "work")]  # fmt: skip
+    log = open(folder / "log", "w+")  # noqa: SIM115 (closed by _wait)
+    return subprocess.Popen(cmd, env=env, stdout=log, stderr=log), log, ",".join(group)
+
+
+def _wait(procs: list[tuple], timeout: float, result: Result) -> None:
+    """Wait for the workers for ``timeout`` seconds (then kill them); their
+    seconds, failed commands and any abnormal exit into ``result``."""
+    t0 = time.perf_counter()
+    deadline = t0 + timeout
+    running = list(procs)
+    while running:
+        time.sleep(0.2)
+        late = time.perf_counter() > deadline
+        for item in list(running):
+            proc, log, name = item
+            if proc.poll() is None and not late:
+                continue
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+                result.stopped = f"timed out after {timeout:.0f} s"
+            running.remove(item)
+            result.processes[name] = round(time.perf_counter() - t0, 1)
+            log.seek(0)
+            lines = log.read().splitlines()
+            log.close()
+            result.failed += [ln[len("FAILED ") :] for ln in lines if ln.startswith("FAILED ")]
+            if proc.returncode not in (0, -9) and not result.stopped:
+                last = lines[-1] if lines else ""
+                result.stopped = f"a warm-up process exited with {proc.returncode}: {last}"
+
+
 def _manifest(folder: Path, result: Result) -> None:
     import llvmlite.binding as llvm
     import numba
 
+    from . import kernels
+
+    stamp = kernels.package_stamp(Path(kernels.__file__).parent, kernels.COMPILED_IN)
     manifest = {
+        "stamp": stamp.hex(),
         "numba": numba.__version__,
         "python": platform.python_version(),
         "cpu": llvm.get_host_cpu_name(),
@@ -336,6 +324,7 @@ def _manifest(folder: Path, result: Result) -> None:
         "seconds": round(result.seconds, 1),
         "failed": result.failed,
         "stopped": result.stopped,
+        "processes": result.processes,
     }
     (folder / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
 
@@ -344,7 +333,7 @@ def main(argv: list[str] | None = None) -> int:
     """``python -m lightprobe.warmup``: prebuild into the package (or ``--into``)."""
     ap = argparse.ArgumentParser(prog="python -m lightprobe.warmup", description=__doc__)
     ap.add_argument("--into", type=Path, help="default: the installed package's prebuilt folder")
-    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--jobs", type=int, help="processes (default: one per core, at most 3)")
     ap.add_argument("--timeout", type=float, default=600.0)
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     ap.add_argument("--folder", type=Path, help=argparse.SUPPRESS)
@@ -357,7 +346,7 @@ def main(argv: list[str] | None = None) -> int:
 
     result = prebuild(opts.into or PREBUILT, opts.jobs, opts.timeout)
     print(f"lightprobe prebuild: {result.line()}")
-    return 0
+    return 0 if result.entries else 1
 
 
 if __name__ == "__main__":
