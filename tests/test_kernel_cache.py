@@ -69,3 +69,21 @@ def test_functions_outside_the_package_keep_numba_s_own_locators(tmp_path):
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     assert not type(module.f._cache._impl._locator).__name__.startswith("Lightprobe")
+
+
+def test_every_cached_kernel_looks_in_the_prebuilt_folder_first():
+    found = list(_cached_dispatchers())
+    for dispatcher, _ in found:
+        assert isinstance(dispatcher._cache, kernels.PrebuiltFirst), dispatcher
+    if kernels.PREBUILT.is_dir() and kernels.prebuilt_wanted():
+        assert all(d._cache._prebuilt is not None for d, _ in found)
+
+
+def test_functions_outside_the_package_never_look_in_the_prebuilt_folder(tmp_path):
+    source = tmp_path / "elsewhere2.py"
+    source.write_text("import numba\n\n@numba.njit(cache=True)\ndef f(x):\n    return x + 1\n")
+    spec = importlib.util.spec_from_file_location("elsewhere2", source)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.f._cache._prebuilt is None
+    assert module.f(1) == 2
