@@ -165,8 +165,21 @@ class Result:
 
 
 def run_families(names: list[str], folder: Path) -> list[str]:
-    """Run every command of the families ``names`` in this process, in
-    ``folder``; returns the commands that failed (output is discarded)."""
+    """Run the inputs and every command of the families ``names`` in this process.
+
+    Parameters
+    ----------
+    names : list of str
+        Keys of :data:`FAMILIES`.
+    folder : Path
+        Where the commands read and write their files (``{t}``).
+
+    Returns
+    -------
+    list of str
+        The commands that failed, as written in the family (their output,
+        like every command's, is discarded).
+    """
     from .cli import main
 
     failed = []
@@ -185,7 +198,19 @@ def run_families(names: list[str], folder: Path) -> list[str]:
 
 
 def kernel_subfolder(cache_dir: Path) -> Path:
-    """Where numba, with ``NUMBA_CACHE_DIR=cache_dir``, writes this package's kernels."""
+    """Where numba, with ``NUMBA_CACHE_DIR=cache_dir``, writes this package's kernels.
+
+    Parameters
+    ----------
+    cache_dir : Path
+        A ``NUMBA_CACHE_DIR``.
+
+    Returns
+    -------
+    Path
+        Its sub-folder for :mod:`lightprobe.kernels` (numba names it by the
+        source folder's path).
+    """
     from numba.core.caching import _CacheLocator
 
     from . import kernels
@@ -194,12 +219,24 @@ def kernel_subfolder(cache_dir: Path) -> Path:
 
 
 def merge(sources: list[Path], into: Path) -> int:
-    """Merge numba cache folders ``sources`` (each one ``kernel_subfolder``)
-    into ``into``; returns the number of entries there.
+    """Merge numba cache folders of this package's kernels into one.
 
-    An index lists a kernel's entries by key (argument types, CPU, bytecode)
-    and names their data files: entries of a later source missing from
-    ``into`` are added under new data file numbers.
+    numba keeps one index per kernel (``NAME.nbi``: its entries by key, i.e.
+    argument types, CPU and bytecode hash, each naming a data file
+    ``NAME.N.nbc``); an entry of a source that ``into`` lacks is copied under
+    the next free data file number.
+
+    Parameters
+    ----------
+    sources : list of Path
+        Folders as :func:`kernel_subfolder` names them (missing ones are skipped).
+    into : Path
+        The merged folder (created; entries already there are kept).
+
+    Returns
+    -------
+    int
+        The number of entries (kernel and argument types) now in ``into``.
     """
     from numba.core.caching import IndexDataCacheFile
 
@@ -232,13 +269,27 @@ def merge(sources: list[Path], into: Path) -> int:
 
 
 def prebuild(into: Path, jobs: int | None = None, timeout: float = 600.0) -> Result:
-    """Compile the commands' kernels into ``into`` (replaced as a whole).
+    """Compile the commands' kernels into ``into``, replaced as a whole.
 
-    Runs :data:`FAMILIES` in ``jobs`` processes (:func:`groups`; default
-    :func:`default_jobs`), each with a fresh numba and plan cache, for ``timeout``
-    seconds in all; whatever they compiled by then is merged into ``into``.
-    The prebuilt lookup is off in those processes, so that an older
-    ``into`` is not what they load.
+    Runs :data:`FAMILIES` in ``jobs`` processes (:func:`groups`), each with a
+    fresh numba and plan cache and the prebuilt lookup off (so that an older
+    ``into`` is not what they load), for ``timeout`` seconds in all; whatever
+    they compiled by then is merged (:func:`merge`) into a new folder beside
+    ``into``, which then takes its place, with a ``manifest.json``.
+
+    Parameters
+    ----------
+    into : Path
+        The prebuilt folder (:data:`lightprobe.kernels.PREBUILT` for the
+        package to use it).
+    jobs : int, optional
+        Processes at once; default :func:`default_jobs`.
+    timeout : float
+        Seconds for all of them; then they are stopped.
+
+    Returns
+    -------
+    Result
     """
     t0 = time.perf_counter()
     result = Result()
