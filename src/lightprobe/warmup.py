@@ -327,7 +327,7 @@ def _start(group: tuple[str, ...], folder: Path) -> tuple:
     folder.mkdir(parents=True)
     cmd = [sys.executable, "-m", "lightprobe.warmup", "--worker", ",".join(group),
            "--folder", str(folder / "work")]  # fmt: skip
-    log = open(folder / "log", "w+")  # noqa: SIM115 (closed by _wait)
+    log = open(folder / "log", "w+")  # closed by _wait
     return subprocess.Popen(cmd, env=env, stdout=log, stderr=log), log, ",".join(group)
 
 
