@@ -2,9 +2,10 @@
 
 ``import lightprobe`` must load none of numpy, numba, OpenImageIO, click or
 rich (the command's entry point installs its Ctrl-C handling first);
-``--help``, ``--version``, ``info``, and ``sh`` and ``irradiance`` of a
-lat-long must not import numba at all (its import and the first load of a
-kernel cost 0.3-0.4 s, more than their work).  Each check runs a fresh
+``--help``, ``--version``, ``info``, ``sh`` and ``irradiance`` of a
+lat-long, and a conversion whose plan is cached must not import numba at
+all (its import and the first load of a kernel cost 0.3-0.4 s, more than
+their work).  Each check runs a fresh
 interpreter, through the console command's own entry point.
 """
 
@@ -21,14 +22,14 @@ from checkout import SRC, subprocess_env
 HEAVY = ("numpy", "numba", "OpenImageIO", "click", "rich", "scipy")
 
 
-def loaded_after(code: str, *argv: str) -> set[str]:
+def loaded_after(code: str, *argv: str, env: dict | None = None) -> set[str]:
     """Top-level and marker modules in ``sys.modules`` after running ``code``."""
     probe = code + "\nimport sys, json; print(json.dumps(sorted(sys.modules)))"
     done = subprocess.run(
         [sys.executable, "-c", probe, *argv],
         capture_output=True,
         text=True,
-        env=subprocess_env(),
+        env=subprocess_env() if env is None else env,
         timeout=300,
     )
     assert done.returncode == 0, done.stderr[-2000:]
@@ -105,6 +106,25 @@ def test_convert_imports_numba_without_scipy(tmp_path):
     mods = loaded_after(RUN, *argv)
     assert "numba" in mods and "scipy" not in mods
     assert out.exists()
+
+
+def test_a_warm_convert_imports_no_numba_and_writes_what_the_kernels_write(tmp_path):
+    """Once the plan is cached, a conversion numpy applies faster than numba's
+    fixed cost imports no numba, and writes the kernels' result (to half-float
+    rounding of values equal to float32 rounding)."""
+    from lightprobe.io.images import read_image
+
+    env = {**subprocess_env(), "LIGHTPROBE_CACHE": str(tmp_path / "plans")}
+    src = write_map(tmp_path)
+    outs = []
+    for k in range(2):  # the first builds the plan with numba, the second applies it
+        out = tmp_path / f"c{k}.exr"
+        argv = ("convert", src, str(out), "--to", "cube", "--size", "64")
+        mods = loaded_after(RUN, *argv, env=env)
+        assert ("numba" in mods) == (k == 0), k
+        assert "lightprobe.kernels" not in mods or k == 0
+        outs.append(read_image(out).pixels)
+    np.testing.assert_allclose(outs[1], outs[0], rtol=1e-3)
 
 
 def test_numba_imported_later_skips_scipy_and_leaves_it_importable():

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import math
 import os
 import re
 import sys
@@ -298,11 +299,23 @@ def _check_output_size(proj, size, channels, max_memory, src=None):
     """Refuse an output of ``proj`` at ``size`` that would not fit: the pixels
     (three copies on the way to the file) and, when converted from ``src``
     (an EnvMap), building the conversion's plan, cached or not."""
-    from .budget import convert_bytes
     from .io.images import check_memory
+    from .sparse import KMAX, apply_bytes, lookup
 
+    shape = proj.shape(size)
+    # A plan numpy applies from the cache is not built: its product is counted
+    # (and numba, which the build's estimate imports, is not imported).
+    hit = None if src is None else lookup(src.projection, src.shape, proj, shape, src.frame.T, KMAX)
+    if hit is not None:
+        texels = math.prod(shape)
+        need = apply_bytes(hit[1]["ent"][0], texels, math.prod(src.shape), channels)
+        need += 3 * texels * channels * 4  # the output's pixels on the way to the file
+    else:
+        from .budget import convert_bytes
+
+        need = convert_bytes(None if src is None else src.shape, shape, channels)
     check_memory(
-        convert_bytes(None if src is None else src.shape, proj.shape(size), channels),
+        need,
         parse_bytes(max_memory),
         what=f"a {proj.name} map of size {size}" + ("" if src is None else " and its plan"),
         hint="choose a smaller --size",

@@ -217,10 +217,15 @@ class EnvMap:
         m = self.frame.T @ out_frame
         if proj == self.projection and shape == self.shape and np.allclose(m, np.eye(3)):
             return EnvMap(self.faces, proj, out_frame)
-        from . import resample as rs
+        from . import sparse
 
-        kmax = rs.KMAX if kmax is None else kmax
-        out = rs.resample(self.faces, self.projection, proj, shape, m, kmax, preserve_energy)
+        kmax = sparse.KMAX if kmax is None else kmax
+        # A cached plan applied with numpy where that beats importing numba.
+        out = sparse.convert(self.faces, self.projection, proj, shape, m, kmax, preserve_energy)
+        if out is None:
+            from . import resample as rs
+
+            out = rs.resample(self.faces, self.projection, proj, shape, m, kmax, preserve_energy)
         return EnvMap(out, proj, out_frame)
 
     def matched_size(self, projection: Projection) -> int:

@@ -154,6 +154,30 @@ def load(name: str, names: tuple[str, ...]) -> dict | None:
     return {**meta["scalars"], **arrays}
 
 
+def shapes(name: str) -> dict | None:
+    """The shapes ``meta.json`` of entry ``name`` records for its arrays, without
+    reading them (what a caller sizes its work by before it loads the entry),
+    or None when there is no such entry, caching is off, or the record is
+    not one this version wrote (:func:`load` then says what is wrong)."""
+    root = _root()
+    if root is None:
+        return None
+    folder = root / name
+    try:
+        fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY | os.O_NONBLOCK)
+    except OSError:
+        return None
+    try:
+        arrays = _read_meta(fd, folder)["arrays"]
+        out = {a: tuple(r.get("shape")) for a, r in arrays.items()}
+    except (Damaged, TypeError):
+        return None
+    finally:
+        os.close(fd)
+    ok = all(type(d) is int and d >= 0 for s in out.values() for d in s)
+    return out if ok else None
+
+
 def _vanished(fd: int, folder: Path) -> bool:
     """Whether the entry open as ``fd`` is no longer the one at ``folder``."""
     try:

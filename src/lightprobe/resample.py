@@ -74,7 +74,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from . import plancache, progress
+from . import plancache, progress, sparse
 from .errors import LightprobeError
 from .kernels import plan as kp
 from .kernels import resample as kr
@@ -82,22 +82,9 @@ from .kernels import stream as ks
 from .kernels import thread_count
 from .parallel import threads
 from .projections import Projection
-
-#: Most samples along the short axis of an output texel's footprint before a
-#: coarser pyramid level is used.
-KMAX = 8
-#: Most samples per output texel; long thin footprints (a lat-long pole seen
-#: from a cube face) get up to this many along their long axis.  Samples cost
-#: only plan time: the plan keeps each texel's distinct source texels.
-_NMAX = 65536
-#: A footprint up to ``1 + _SLACK`` texels long still takes one bilinear tap
-#: per axis: the tap's tent spans two texels, so nothing is skipped.
-_SLACK = 0.25
-#: Texels above this multiple of the mean |L| are resampled energy-exactly.
-_SPIKE = 16.0
-#: A channel whose ∫ L dω is below this fraction of ∫ |L| dω (signed data that
-#: cancels) has no meaningful energy ratio and is not rescaled.
-_CANCEL = 1e-3
+from .sparse import _NMAX, _SLACK, KMAX, Plan, texel_areas
+from .sparse import energy_scale as _energy_scale
+from .sparse import spike_delta as _spike_delta
 
 
 @dataclass(frozen=True, eq=False)
@@ -111,28 +98,6 @@ class SourceLayout:
     weight: np.ndarray  # (total,) bilinear weight: 1 valid or filled, else 0
     fills: tuple[tuple[np.ndarray, np.ndarray], ...]  # per level: (dst, src) flat
     all_valid: bool  # every padded texel has weight 1 (no disc, every pad filled)
-
-
-@dataclass(frozen=True, eq=False)
-class Plan:
-    """A conversion as a sparse operator ``W`` over level-0 source texels.
-
-    Output texel ``t`` is one bilinear tap where ``corner[t] >= 0`` (most
-    texels): the 2x2 block at flat source index ``corner[t]`` (row pitch the
-    source width) with fractions ``tap[t]``, 8 bytes instead of 32.  Otherwise
-    it is the CSR row whose head is ``ent[-1 - corner[t]]``: flat
-    ``(f * H + y) * W + x`` source texels, sorted, from the row's first
-    texel ``tap[t]`` on as 16-bit offsets, and 16-bit weights, 4 bytes an
-    entry instead of 8, with the row's length in its head (see
-    :func:`kernels.resample.apply_operator`).
-    """
-
-    ent: np.ndarray  # (E,) uint32 CSR rows: heads and offset | weight << 16
-    corner: np.ndarray  # (T,) int32 a single tap's first source texel, or -1 - its row's head
-    tap: np.ndarray  # (T,) uint32 fractions gx | gy << 16, or a CSR row's first texel
-    src_area: np.ndarray  # (A, 1 or W) float32 Ω of source row r in src_area[r % A]
-    colw: np.ndarray  # (N,) float32 c_j = Σ_i Ω_i W_ij: the energy W delivers of texel j
-    full: bool  # both projections cover the whole sphere (solid angles sum to 4π)
 
 
 def level_shapes(shape: tuple[int, int, int], levels: int) -> tuple[tuple[int, int, int], ...]:
@@ -270,19 +235,18 @@ def level_tables(src_shape):
     return lw, lh, offsets
 
 
-_PLAN_ARRAYS = ("ent", "corner", "tap", "src_area", "colw")
+_PLAN_ARRAYS = sparse.PLAN_ARRAYS
 
 
 @lru_cache(maxsize=8)
 def _plan(src, src_shape, dst, dst_shape, mkey, kmax) -> Plan:
     """The plan of :func:`plan`: from the disk cache when an entry there passes
     :func:`_check_plan`, else built (and stored, replacing a damaged entry)."""
-    name = plancache.key(src, src_shape, dst, dst_shape, mkey, kmax, _NMAX, _SLACK)
+    name = sparse.plan_name(src, src_shape, dst, dst_shape, mkey, kmax)
     damaged = None
     try:
-        cached = plancache.load(name, _PLAN_ARRAYS)
-        if cached is not None:
-            p = Plan(*(cached[a] for a in _PLAN_ARRAYS), cached.get("full"))
+        p = sparse.cached_plan(src, src_shape, dst, dst_shape, mkey, kmax)
+        if p is not None:
             _check_plan(p, src_shape, dst_shape, str(plancache.cache_dir() / name))
             return p
     except plancache.Damaged as e:
@@ -314,31 +278,9 @@ def _check_plan(p: Plan, src_shape, dst_shape, what: str) -> None:
     plancache.Damaged
         Naming ``what`` holds the plan and the first problem found.
     """
+    sparse.check_arrays(p, src_shape, dst_shape, what)
     f, h, w = src_shape
-    n_src, n_dst = f * h * w, int(np.prod(dst_shape))
-    idx = np.int32 if p.ent.size < 2**31 else np.int64
-    want = {
-        "ent": (np.uint32, (p.ent.size,)),
-        "corner": (idx, (n_dst,)),
-        "tap": (np.uint32, (n_dst,)),
-        "colw": (np.float32, (n_src,)),
-    }
-    for a, (dtype, shape) in want.items():
-        v = getattr(p, a)
-        if v.dtype != dtype or v.shape != shape:
-            raise plancache.Damaged(
-                f"{what}: {a} is {v.dtype} {v.shape}, expected {np.dtype(dtype)} {shape}"
-            )
-    area = p.src_area
-    rows_ok = area.ndim == 2 and area.shape[0] in (h, f * h) and area.shape[1] in (1, w)
-    if area.dtype != np.float32 or not rows_ok:
-        raise plancache.Damaged(
-            f"{what}: src_area is {area.dtype} {area.shape}, expected float32 rows of {w} or 1"
-        )
-    if not all(getattr(p, a).flags.c_contiguous for a in _PLAN_ARRAYS):
-        raise plancache.Damaged(f"{what}: an array is not C-contiguous")
-    if not isinstance(p.full, bool):
-        raise plancache.Damaged(f"{what}: 'full' is {p.full!r}, expected true or false")
+    n_src = f * h * w
     bad = rows_out_of_bounds(p.ent, p.corner, p.tap, w, n_src)
     if bad:
         raise plancache.Damaged(f"{what}: {bad} rows index outside the source")
@@ -525,12 +467,6 @@ def span_areas(area: np.ndarray, width: int, t0: int, t1: int) -> np.ndarray:
     return np.ascontiguousarray(rows, np.float64).reshape(-1)[t0 - r0 * width : t1 - r0 * width]
 
 
-def texel_areas(area: np.ndarray, width: int, texels: np.ndarray) -> np.ndarray:
-    """Solid angles of flat source ``texels`` from :func:`_row_areas`'s table."""
-    col = texels % width if area.shape[1] > 1 else 0
-    return area[(texels // width) % area.shape[0], col]
-
-
 #: Entries a group of plan rows may hold before they are packed (32 MB).
 _GROUP = 1 << 22
 #: Rows looked at together when the plan's rows are grouped.
@@ -698,26 +634,11 @@ def _source_stats(flat, area, colw, width):
 def _bright(flat, width, e_abs, top):
     """The sorted flat indices of the texels brighter than ``_SPIKE`` times the
     mean ``|L|`` (``e_abs / 4π``) and their excess over it ``(n, C)``."""
-    limit = (_SPIKE * e_abs / (4 * np.pi)).astype(np.float32)
+    limit = sparse.spike_limit(e_abs)
     rows = np.nonzero(np.any(top > limit, axis=1))[0]
     if not rows.size:
         return np.empty(0, np.int64), np.empty((0, flat.shape[1]), np.float32)
     return kr.spikes(flat, width, rows, limit)
-
-
-def _spike_delta(src_area, width, spk, excess, c):
-    """``δ_j = excess_j (Ω_j / c_j - 1)`` of bright texels ``spk`` whose columns
-    deliver ``c`` (float64), float32 ``(n, C)``."""
-    a = texel_areas(src_area, width, spk).astype(np.float64)
-    gain = np.where(c > 0, a / np.where(c > 0, c, 1.0) - 1.0, 0.0)
-    return (excess * gain[:, None]).astype(np.float32)
-
-
-def _energy_scale(e_in, e_abs, e_w):
-    """The factor per channel that removes what ``W`` leaves over smooth content
-    (~1e-5), where the total is positive and not a cancellation (a signed map)."""
-    ok = (e_in > _CANCEL * e_abs) & (e_w > 0)
-    return np.where(ok, e_in / np.where(ok, e_w, 1.0), 1.0).astype(np.float32)
 
 
 #: Working memory of one tile of a tiled conversion while its rows are built
