@@ -1,7 +1,9 @@
 """Reading and writing image files: linear float32 pixels in, linear float32 out.
 
 OpenImageIO reads and writes .hdr, .exr, .png, .jpg and .tif; .pfm is read and
-written here (OpenImageIO's PFM row order depends on how the file is opened).
+written here (OpenImageIO's PFM row order depends on how the file is opened),
+and so is a plain (one-level) .exr, its blocks compressed on every core
+(:mod:`lightprobe.io.exr`).
 
 Values are linear radiance and are never rescaled: the Radiance ``EXPOSURE``
 header and the PFM scale factor are not applied.  8- and 16-bit files are
@@ -41,6 +43,7 @@ import OpenImageIO as oiio
 from ..errors import LightprobeError, LightprobeWarning
 from ..tonemap import TONEMAPS, linear_to_srgb, srgb_to_linear
 from ..tonemap import tonemap as apply_tonemap
+from . import exr
 from .pixelformats import rgb_channels
 
 READ_EXTENSIONS = (".exr", ".hdr", ".pfm", ".png", ".jpg", ".jpeg", ".tif", ".tiff")
@@ -58,12 +61,12 @@ WRITE_DTYPES = {
 }
 _CHANNEL_COUNTS = {".hdr": (3,), ".pfm": (1, 3), ".jpg": (1, 3), ".jpeg": (1, 3)}
 _OIIO_TYPES = {"half": oiio.HALF, "float": oiio.FLOAT, "uint8": oiio.UINT8, "uint16": oiio.UINT16}
-_CHANNEL_NAMES = {1: ("Y",), 2: ("Y", "A"), 3: ("R", "G", "B"), 4: ("R", "G", "B", "A")}
+_CHANNEL_NAMES = exr.NAMES
 _ALPHA = {2: 1, 4: 3}
 
 # OpenImageIO exposes OpenEXR's ``envmap`` header attribute as "textureformat".
-_ENVMAP_FROM_OIIO = {"LatLong Environment": "latlong", "CubeFace Environment": "cube"}
-_ENVMAP_TO_OIIO = {v: k for k, v in _ENVMAP_FROM_OIIO.items()}
+_ENVMAP_TO_OIIO = exr.TEXTUREFORMAT
+_ENVMAP_FROM_OIIO = {v: k for k, v in _ENVMAP_TO_OIIO.items()}
 
 HALF_MAX = 65504.0
 
@@ -392,6 +395,11 @@ def write_image(
         data = half_pixels(pixels, name, stacklevel=3)
     else:
         data = np.ascontiguousarray(pixels, dtype=np.float32)
+    if ext == ".exr" and not mips and set(attributes or {}) <= {"envmap"}:
+        # A plain half or float EXR: our own writer, its blocks compressed in parallel.
+        own = exr.Spec(_envmap(attributes or {}, name))
+        atomic_write(p, lambda tmp: _write_file(tmp, [data], own, name), name)
+        return
     spec = oiio.ImageSpec(w, h, c, _OIIO_TYPES[dtype])
     spec.channelnames = _CHANNEL_NAMES[c]
     spec.alpha_channel = _ALPHA.get(c, -1)
@@ -512,14 +520,18 @@ def _clamp_half(data: np.ndarray, name: str, stacklevel: int) -> np.ndarray:
     return data
 
 
+def _envmap(attributes: dict, name: str) -> str | None:
+    """The ``envmap`` of ``attributes`` ('latlong', 'cube' or None), checked."""
+    value = attributes.get("envmap")
+    if value is not None and value not in _ENVMAP_TO_OIIO:
+        raise LightprobeError(f"{name}: envmap must be 'latlong', 'cube' or None, not {value!r}")
+    return value
+
+
 def _set_attribute(spec: oiio.ImageSpec, key: str, value: object, name: str) -> None:
     if key == "envmap":
-        if value is None:
+        if _envmap({key: value}, name) is None:
             return
-        if value not in _ENVMAP_TO_OIIO:
-            raise LightprobeError(
-                f"{name}: envmap must be 'latlong', 'cube' or None, not {value!r}"
-            )
         spec.attribute("textureformat", _ENVMAP_TO_OIIO[value])
         # "textureformat" alone makes OIIO's OpenEXR writer expect a MIP chain,
         # and its close() then leaves the file unfinished: ask for one level.
@@ -795,10 +807,15 @@ def write_text(path: str | os.PathLike, text: str) -> None:
     atomic_write(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
 
 
-def _write_file(tmp: Path, levels: list[np.ndarray], spec: oiio.ImageSpec, name: str) -> None:
-    """Write ``levels`` (one image, or a MIP chain) to ``tmp`` completely or raise."""
+def _write_file(tmp: Path, levels: list[np.ndarray], spec, name: str) -> None:
+    """Write ``levels`` (one image, or a MIP chain) to ``tmp`` completely or raise:
+    with OpenImageIO for an ``oiio.ImageSpec``, our own EXR writer for an
+    :class:`exr.Spec`."""
     if tmp.suffix.lower() == ".pfm":
         _write_pfm(tmp, levels[0])
+        return
+    if isinstance(spec, exr.Spec):
+        exr.write(tmp, levels[0], spec.envmap)
         return
     out = oiio.ImageOutput.create(str(tmp))
     if out is None:
