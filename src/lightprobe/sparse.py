@@ -270,9 +270,10 @@ def decode(p: Plan, pitch: int, n_src: int, what: str) -> Rows:
             bad_rows |= np.bincount(row[bad_word], minlength=many.size) > 0
         bad_many = int(np.count_nonzero(bad_rows))
         qf = q.astype(np.float32)
+        total = np.concatenate([[0], np.cumsum(q, dtype=np.uint64)])
         del q
-        qs = np.add.reduceat(qf, heads, dtype=np.float64)  # exact: integers
-        inv = np.float32(1.0) / np.maximum(qs, 1.0).astype(np.float32)
+        qs = (total[ends] - total[heads]).astype(np.float32)  # Σ q of each row, exact
+        inv = np.float32(1.0) / np.maximum(qs, np.float32(1.0))
     else:
         bad_many, idx, qf = 0, np.empty(0, np.int64), np.empty(0, np.float32)
         inv = np.empty(0, np.float32)
@@ -304,23 +305,31 @@ def apply_rows(rows: Rows, flat: np.ndarray, out: np.ndarray) -> None:
         out[rows.many] = sums
 
 
-def spike_rows(rows: Rows, spk: np.ndarray, delta: np.ndarray, n_src: int, out: np.ndarray):
+def spike_rows(rows: Rows, spk: np.ndarray, delta: np.ndarray, out: np.ndarray) -> None:
     """``out += W δ`` where ``δ`` is ``delta (n, C)`` at the sorted source texels
-    ``spk`` and 0 elsewhere: only the entries that read one of them."""
-    place = np.full(n_src, -1, np.int32)
-    place[spk] = np.arange(spk.size)
+    ``spk`` and 0 elsewhere: only the entries that read one of them, found
+    by a table over ``spk``'s range (bright texels are few and near each
+    other: a sun)."""
+    lo, hi = int(spk[0]), int(spk[-1])
+    place = np.full(hi - lo + 1, -1, np.int64)
+    place[spk - lo] = np.arange(spk.size)
+
+    def hits(texels):  # (entries, places in spk) of ``texels`` that are bright
+        near = np.flatnonzero((texels >= lo) & (texels <= hi))
+        at = place[texels[near] - lo]
+        keep = at >= 0
+        return near[keep], at[keep]
+
     p = rows.pitch
     for i, step in enumerate((0, 1, p, p + 1)):
-        at = place[rows.corner + step]
-        hit = np.flatnonzero(at >= 0)
-        if hit.size:
-            np.add.at(out, rows.one[hit], delta[at[hit]] * rows.wts[i][hit, None])
-    at = place[rows.idx]
-    hit = np.flatnonzero((at >= 0) & (rows.q > 0))
-    if hit.size:
-        r = np.searchsorted(rows.heads, hit, side="right") - 1
-        w = rows.q[hit] * rows.inv[r]
-        np.add.at(out, rows.many[r], delta[at[hit]] * w[:, None])
+        k, at = hits(rows.corner + step)
+        if k.size:
+            np.add.at(out, rows.one[k], delta[at] * rows.wts[i][k, None])
+    k, at = hits(rows.idx)
+    if k.size:
+        r = np.searchsorted(rows.heads, k, side="right") - 1
+        w = rows.q[k] * rows.inv[r]
+        np.add.at(out, rows.many[r], delta[at] * w[:, None])
 
 
 def source_sums(flat: np.ndarray, area: np.ndarray, colw: np.ndarray, width: int):
@@ -408,7 +417,7 @@ def apply(p: Plan, rows: Rows, flat: np.ndarray, width: int, preserve_energy: bo
     column-normalised operator, ``δ_j = excess_j (Ω_j / c_j - 1)``, and one
     factor per channel makes ``Σ c (L + δ)`` equal ``Σ Ω L``.
     """
-    n_src, c_n = flat.shape
+    c_n = flat.shape[1]
     out = np.empty((p.corner.size, c_n), np.float32)
     apply_rows(rows, flat, out)
     if not (preserve_energy and p.full):
@@ -424,7 +433,7 @@ def apply(p: Plan, rows: Rows, flat: np.ndarray, width: int, preserve_energy: bo
     scale = energy_scale(e_in, e_abs, e_w)
     out *= scale
     if spk.size:
-        spike_rows(rows, spk, delta * scale, n_src, out)
+        spike_rows(rows, spk, delta * scale, out)
     return out
 
 
