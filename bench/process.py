@@ -38,11 +38,12 @@ The floor line times processes that only start Python and import numpy
 and OpenImageIO (and numba): what no command of ours can go below.  The
 phases table (``--no-phases`` skips it) times one lightprobe process of
 each case from inside, started as the console command starts: numpy's
-import, the rest of ``lightprobe.cli``'s, numba's import and its registries
-(what the first kernel a process loads costs; only the conversions import
-numba at all, and the script checks that the others do not), the read, the
-command's work (with the kernels it loads from numba's cache, timed and
-counted) and the write, each the median of ``--rounds``.
+import, the rest of ``lightprobe.cli``'s, the read, numba's import and its
+registries (what the first kernel a process loads costs; only a conversion
+whose cached plan the kernels apply imports numba at all, the "product"
+column says which way it ran, and the script checks that the others do
+not), the command's work (with the kernels it loads from numba's cache,
+timed and counted) and the write, each the median of ``--rounds``.
 """
 
 from __future__ import annotations
@@ -241,9 +242,21 @@ import lightprobe.cli
 t2 = time.perf_counter()
 kind, src, out, size = sys.argv[1:5]
 loads = []
-if kind in ("e2c", "c2e"):  # numba's import and registries (the first kernel load) apart
+from lightprobe import load, save
+env = load(src)
+t_read = t3 = time.perf_counter()
+numba_path = False
+if kind in ("e2c", "c2e"):  # the numpy path (a cached plan, lightprobe.sparse) or numba's?
+    from lightprobe import sparse
+    from lightprobe.projections import get_projection
+    proj = get_projection("cube" if kind == "e2c" else "latlong")
+    shape = proj.shape(int(size))
+    numba_path = sparse.lookup(env.projection, env.shape, proj, shape, env.frame.T,
+                               sparse.KMAX) is None
+t3 = time.perf_counter()  # (the look-up is the conversion's again, in its work)
+if numba_path:  # numba's import and registries (the first kernel load) apart
     import numba
-    t3 = time.perf_counter()
+    t4 = time.perf_counter()
     from numba.core import caching
     from numba.core.registry import cpu_target
     cpu_target.target_context.refresh()
@@ -256,10 +269,7 @@ if kind in ("e2c", "c2e"):  # numba's import and registries (the first kernel lo
             loads.append(time.perf_counter() - t)
     caching.Cache.load_overload = timed_load
 else:
-    t3 = t2
-t4 = time.perf_counter()
-from lightprobe import load, save
-env = load(src)
+    t4 = t3
 t5 = time.perf_counter()
 if kind == "e2c" or kind == "c2e":
     res = env.to("cube" if kind == "e2c" else "latlong", int(size))
@@ -276,9 +286,9 @@ t6 = time.perf_counter()
 if res is not None:
     save(res, out)
 t7 = time.perf_counter()
-assert kind in ("e2c", "c2e") or "numba" not in sys.modules, "numba was imported"
-print(json.dumps([t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5, sum(loads), len(loads),
-                  t7 - t6]))
+assert numba_path or "numba" not in sys.modules, "numba was imported"
+print(json.dumps([t1 - t0, t2 - t1, t4 - t3, t5 - t4, t_read - t2, t6 - t5, sum(loads), len(loads),
+                  t7 - t6, numba_path]))
 """
 
 
@@ -301,6 +311,11 @@ def phases(files, out, env, rounds) -> list:
             done = subprocess.run(argv, env=env, capture_output=True, text=True, check=True)
             got[label].append(json.loads(done.stdout.strip().splitlines()[-1]))
     return [(k, [statistics.median(col) for col in zip(*v, strict=True)]) for k, v in got.items()]
+
+
+def path_of(p) -> str:
+    """The way a conversion ran in the phases (the median of a 0/1 flag)."""
+    return "numba" if p[9] > 0.5 else "numpy"
 
 
 def floor_time(env, rounds) -> dict:
@@ -396,11 +411,12 @@ def main(argv=None) -> None:
     print()
     print(
         "| process | numpy | import cli | numba import | numba registries | read | work "
-        "| of which kernel loads (count) | write |"
+        "| of which kernel loads (count) | write | product |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for label, p in phases(files, out, env, a.rounds):
         cells = [f"{v:.3f}" for v in p[:6]] + [f"{p[6]:.3f} ({p[7]:.0f})", f"{p[8]:.3f}"]
+        cells.append(path_of(p) if label.startswith(("e2c", "c2e")) else "–")
         print(f"| {label} | " + " | ".join(cells) + " |")
 
 
