@@ -176,6 +176,12 @@ def test_convert_uses_the_cached_plan_only_when_told_numpy_wins(tmp_path, monkey
     assert other is None  # another rotation: another plan, not cached
 
 
+def test_the_plan_format_constants_are_the_kernels():
+    from lightprobe.kernels import resample as kr
+
+    assert (sparse.FRAC_ONE, sparse.PLAIN) == (kr.FRAC_ONE, kr.PLAIN)
+
+
 def test_worth_it_follows_the_measured_threshold_and_numba(monkeypatch):
     import sys
 

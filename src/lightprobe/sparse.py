@@ -22,12 +22,13 @@ arrays' structural check (:func:`check_arrays`) and the energy step's
 arithmetic (:func:`energy_scale`, :func:`spike_delta`).
 
 The product.  Row ``t`` of ``W`` is ``Σ_k q_k L_k / Σ_k q_k`` for a CSR row of
-integer weights ``q_k`` (the kernel: float32 sums times ``1 / Σ q``), and
-``(1-gx)(1-gy) L_00 + gx(1-gy) L_10 + (1-gx) gy L_01 + gx gy L_11`` for a single
-tap of fractions ``gx, gy``; here each row's weights are formed first,
-``w_k = q_k · (1 / Σ q)`` in float32, and the weighted texels summed (float32),
-so the result is the kernel's to float32 rounding (the order of the sums
-differs: a few units in the last place).
+integer weights ``q_k``, and ``(1-gx)(1-gy) L_00 + gx(1-gy) L_10 +
+(1-gx) gy L_01 + gx gy L_11`` for a single tap of fractions ``gx, gy``.  As
+in the kernel, a CSR row sums ``q_k L_k`` in float32 and multiplies by
+``1 / Σ q`` (float32), and a single tap's weights are the kernel's float32
+products; only the order of the float32 additions differs, so the result
+is the kernel's to float32 rounding (a few units in the last place; more
+for rows of thousands of entries, whose float32 sums neither way is exact).
 """
 
 from __future__ import annotations
@@ -178,13 +179,8 @@ class Rows:
     inv: np.ndarray  # (R,) float32 1 / Σ q of each row (1 for an empty row)
     pitch: int  # source row pitch (its width)
 
-    @property
-    def entries(self) -> int:
-        """Source texels the operator reads: 4 a single tap, a word a CSR row."""
-        return 4 * self.one.size + self.idx.size
 
-
-def corner_weights(tap: np.ndarray) -> np.ndarray:
+def corner_weights(tap: np.ndarray) -> tuple:
     """Weights, four ``(n,)`` float32, of single taps' blocks (corner, right, below,
     below right) from their fixed-point fractions ``tap = gx | gy << 16``,
     computed as the kernels compute them."""
@@ -440,7 +436,8 @@ def apply(p: Plan, rows: Rows, flat: np.ndarray, width: int, preserve_energy: bo
 #: numpy's cost of a product, in the units of :func:`entries_of`, at which it
 #: equals numba's fixed cost in a process that has not imported numba yet
 #: (its import, its registries and the kernels' loads): above it the kernels
-#: win even with that paid (bench/README.md, "Whole process", 2026-12-20 06:00).
+#: win even with that paid (bench/README.md, "Whole process", the 2026-12-20
+#: section on warm conversions without numba).
 NUMPY_ENTRIES = 16_000_000
 
 

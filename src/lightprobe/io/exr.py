@@ -37,8 +37,8 @@ import numpy as np
 
 #: Scanlines per block of ZIP compression (OpenEXR's ZIP_COMPRESSION).
 LINES = 16
-#: zlib level: the fastest; files 7 % larger than OpenImageIO's default ZIP
-#: level on the bench's cube crosses (bench/README.md, "Whole process").
+#: zlib level: the fastest, for files a little larger than OpenEXR's default
+#: level makes (bench/README.md, "Whole process", 2026-12-20, the own writer).
 LEVEL = 1
 _MAGIC, _VERSION = 20000630, 2
 _HALF, _FLOAT = 1, 2
