@@ -17,6 +17,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 from checkout import SRC, subprocess_env
 
 HEAVY = ("numpy", "numba", "OpenImageIO", "click", "rich", "scipy")
@@ -108,7 +109,8 @@ def test_convert_imports_numba_without_scipy(tmp_path):
     assert out.exists()
 
 
-def test_a_warm_convert_imports_no_numba_and_writes_what_the_kernels_write(tmp_path):
+@pytest.mark.parametrize("rotate", [(), ("--rotate", "90,10,0")], ids=["plain", "rotated"])
+def test_a_warm_convert_imports_no_numba_and_writes_what_the_kernels_write(tmp_path, rotate):
     """Once the plan is cached, a conversion numpy applies faster than numba's
     fixed cost imports no numba, and writes the kernels' result (to half-float
     rounding of values equal to float32 rounding)."""
@@ -119,7 +121,7 @@ def test_a_warm_convert_imports_no_numba_and_writes_what_the_kernels_write(tmp_p
     outs = []
     for k in range(2):  # the first builds the plan with numba, the second applies it
         out = tmp_path / f"c{k}.exr"
-        argv = ("convert", src, str(out), "--to", "cube", "--size", "64")
+        argv = ("convert", src, str(out), "--to", "cube", "--size", "64", *rotate)
         mods = loaded_after(RUN, *argv, env=env)
         assert ("numba" in mods) == (k == 0), k
         assert "lightprobe.kernels" not in mods or k == 0

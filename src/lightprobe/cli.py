@@ -305,7 +305,8 @@ def _check_output_size(proj, size, channels, max_memory, src=None):
     shape = proj.shape(size)
     # A plan numpy applies from the cache is not built: its product is counted
     # (and numba, which the build's estimate imports, is not imported).
-    hit = None if src is None else lookup(src.projection, src.shape, proj, shape, src.frame.T, KMAX)
+    m = None if src is None else src.frame.T @ np.eye(3)  # as EnvMap.to keys the plan
+    hit = None if src is None else lookup(src.projection, src.shape, proj, shape, m, KMAX)
     if hit is not None:
         texels = math.prod(shape)
         need = apply_bytes(hit[1]["ent"][0], texels, math.prod(src.shape), channels)
