@@ -53,7 +53,7 @@ def _close(got, want):
     assert not bad.any(), (np.count_nonzero(bad), np.abs(got - want).max())
 
 
-@pytest.mark.parametrize("src, n_src, dst, n_dst", PAIRS, ids=lambda v: str(v))
+@pytest.mark.parametrize("src, n_src, dst, n_dst", PAIRS, ids=lambda v: getattr(v, "name", str(v)))
 def test_numpy_is_the_kernels_on_every_pair(src, n_src, dst, n_dst):
     data = _map(src, n_src)
     dst_shape = dst.shape(n_dst)
@@ -190,3 +190,46 @@ def test_worth_it_follows_the_measured_threshold_and_numba(monkeypatch):
     assert sparse.worth_it(100, 100, 100) and not sparse.worth_it(1000, 100, 100)
     monkeypatch.setitem(sys.modules, "numba", sys)
     assert not sparse.worth_it(100, 100, 100)
+
+
+def test_damaged_rows_are_refused_or_read_only_inside_the_source():
+    """A seeded mutation fuzzer over a plan's three index arrays (flipped bits,
+    edge values, a shuffled stretch): numpy's decoding either refuses the
+    plan or reads only texels inside the source, and it accepts only what
+    the kernels' bounds check accepts (it is at least as strict: it also
+    refuses rows not laid out as a plan's)."""
+    rng = np.random.default_rng(19)
+    src_shape, w = (1, 32, 64), 64
+    n_src = 32 * 64
+    p = resample.plan(LatLong(), src_shape, Cube(), (6, 12, 12))
+    flat = _map(LatLong(), 64, seed=6).reshape(-1, 3)
+    edges = np.array([0, 1, 0xFFFF, 0x8000, 0x7FFF, 0x10000, 2**31 - 1, 2**32 - 1], np.uint64)
+    accepted = 0
+    for _ in range(300):
+        arrays = {a: getattr(p, a).copy() for a in ("ent", "corner", "tap")}
+        name = ["ent", "corner", "tap"][rng.integers(3)]
+        a = arrays[name]
+        bits = a.view(np.uint32)
+        k = rng.integers(a.size, size=rng.integers(1, 4))
+        how = rng.integers(3)
+        if how == 0:
+            bits[k] ^= np.uint32(1) << rng.integers(32, size=k.size).astype(np.uint32)
+        elif how == 1:
+            bits[k] = edges[rng.integers(edges.size, size=k.size)].astype(np.uint32)
+        else:
+            i = int(rng.integers(max(a.size - 8, 1)))
+            bits[i : i + 8] = rng.permutation(bits[i : i + 8])
+        q = _forged(p, **arrays)
+        kernel_bad = resample.rows_out_of_bounds(q.ent, q.corner, q.tap, w, n_src)
+        try:
+            rows = sparse.decode(q, w, n_src, "fuzz")
+        except plancache.Damaged:
+            continue
+        accepted += 1
+        assert kernel_bad == 0
+        texels = np.concatenate([rows.corner, rows.corner + w + 1, rows.idx])
+        assert texels.size == 0 or (texels.min() >= 0 and texels.max() < n_src)
+        out = np.empty((q.corner.size, 3), np.float32)
+        sparse.apply_rows(rows, flat, out)
+        assert np.isfinite(out).all()
+    assert 0 < accepted < 300  # both outcomes were exercised
