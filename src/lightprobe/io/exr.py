@@ -30,7 +30,6 @@ import os
 import struct
 import time
 import zlib
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -139,6 +138,8 @@ def write(path: str | os.PathLike, data: np.ndarray, envmap: str | None = None,
     """
     h, w, c = data.shape
     pixel = {np.dtype(np.float16): _HALF, np.dtype(np.float32): _FLOAT}[data.dtype]
+    from concurrent.futures import ThreadPoolExecutor  # (a write needs it; info, sh... do not)
+
     u = words(data)
     full = h // LINES
     pred = []
