@@ -18,13 +18,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .. import resample as rs
 from ..envmap import EnvMap
 from ..errors import LightprobeError
 from ..kernels import lighting as kl
 from ..parallel import threads
 from ..projections import get_projection
 from .brdf_lut import hammersley
+from .source import cube_bins
 
 #: The angles ``θ`` from ``n`` on which lobes are tabulated.
 THETA = np.linspace(0.0, np.pi, 1 << 14)
@@ -81,30 +81,29 @@ class SourceBins(NamedTuple):
     energy: dict
 
 
-def source_bins(src: EnvMap) -> SourceBins:
-    """Every power-of-two reduction of a cube source: per texel ``(Σ LΩ..., ΣΩ)`` and
-    ``(Σ w d, Σ w)`` over its texels with ``w = (Σ_c |L_c| + ε) Ω``, by face size,
-    and the statistics :func:`direct` needs of them (a :class:`SourceBins`)."""
-    area = src.solid_angles().astype(np.float64)
-    rad = src.faces.astype(np.float64)
-    val = np.concatenate([rad * area[..., None], area[..., None]], axis=-1)
-    # The weights relative to the mean |L| (scale-free, so neither a black map
-    # nor FLT_MAX texels under- or overflow), plus 1e-6 of it: a texel with no
-    # energy sits at its geometric centre, and every weight is positive, so a
-    # block's Σ w d (within one face) is never the zero vector.
-    mag = _abs_sum(rad)
-    mean = float(np.sum(mag * area)) / (4 * np.pi)
-    w = (mag / (mean if mean > 0 else 1.0) + 1e-6) * area
-    wd = np.concatenate([w[..., None] * src.directions(), w[..., None]], axis=-1)
-    chans = range(rad.shape[-1])
-    lo = np.array([rad[..., c].min() for c in chans])
-    hi = np.array([rad[..., c].max() for c in chans])
+def source_bins(src: EnvMap, size: int | None = None) -> SourceBins:
+    """Every power-of-two reduction of the texels of ``src`` (any map) placed in a
+    ``size``² cube (:func:`lightprobe.lighting.source.cube_bins`; default: a cube
+    ``src``'s own size): per cube texel ``(Σ LΩ..., ΣΩ)`` and ``(Σ w d, Σ w)``,
+    by face size, and the statistics :func:`direct` needs of them (a
+    :class:`SourceBins`)."""
+    n = src.size if size is None else size
+    # The weights w are relative to the mean |L| (scale-free, so neither a black
+    # map nor FLT_MAX texels under- or overflow), plus 1e-6 of it: a texel
+    # with no energy sits at its geometric centre, and every weight is
+    # positive, so a block's Σ w d (within one face) is never the zero vector.
+    val, wd = cube_bins(src, n)
+    live = src.solid_angles() > 0
+    chans = range(src.channels)
+    lo = np.array([src.faces[..., c][live].min() for c in chans], np.float64)
+    hi = np.array([src.faces[..., c][live].max() for c in chans], np.float64)
     out, energy = {}, {}
-    n = src.size
     while True:
         out[n] = (val, wd)
         e = _abs_sum(val[..., :-1])
-        energy[n] = (float(np.sum(e)), float(np.min(e / val[..., -1])))
+        held = val[..., -1] > 0  # a texel finer than the input's may hold none
+        floor = float(np.min(e[held] / val[..., -1][held])) if held.any() else 0.0
+        energy[n] = (float(np.sum(e)), floor)
         if n % 2 or n <= 2:
             break
         n //= 2
@@ -546,6 +545,8 @@ def fis(src: EnvMap, table: np.ndarray, proj, shape, samples: int) -> EnvMap:
 
         L̃(n) = (1/N) Σ_k L_clip(l_k, lod_k) + Σ_j K(n·d_j) E_j Ω_j / ∫ K dω.
     """
+    from .. import resample as rs  # the conversion's module: the other methods need none of it
+
     cube = src.projection
     cos_t, sin_t, phi, pdf = _samples(table, samples)
     omega_p = 4 * np.pi / (6 * src.size**2)

@@ -59,6 +59,7 @@ Colbert 2008, "Real-time Shading with Filtered Importance Sampling"*.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 
@@ -206,18 +207,15 @@ def prefilter(
     params = [_param(lobe, lv, levels, rough, gloss_scale, gloss_bias) for lv in range(levels)]
     with progress.span(0.0, 0.0):  # a plan to build, at most: no share of the bar
         if source_size:
-            src = env.to(cube, source_size)
-            mirror_from = env
+            n, small = source_size, env
         else:
             n = _source_size(env, size, [lobe_table(lobe, p) for p in params if p > 0])
             small = reduce_latlong(env, reduction_factor(env, n))
-            src = small.to(cube, n)
-            # The mirror level is a conversion: from the input itself, unless
-            # that is so large that its plan would outgrow the reduced copy.
-            mirror_from = env if env.faces[..., 0].size <= MIRROR_DIRECT else small
-    if not np.all(np.isfinite(src.faces)):
-        raise LightprobeError("the map's values overflow float32 when resampled to a cube")
-    maps, info, bins = [], [], None
+        # The mirror level is a conversion: from the input itself, unless
+        # that is so large that its plan would outgrow the reduced copy.
+        mirror_from = env if env.faces[..., 0].size <= MIRROR_DIRECT else small
+    src = _Source(small, n)
+    maps, info = [], []
     for lv in range(levels):
         n = max(size >> lv, 1)
         param = params[lv]
@@ -225,9 +223,7 @@ def prefilter(
         desc = {key: param}
         shape = cube.shape(n) if proj == cube else proj.shape(_matched_size(proj, n))
         with progress.span(lv / levels, (lv + 1) / levels):
-            level, bins = _level(
-                mirror_from, src, proj, shape, lobe, param, lv, method, samples, bins
-            )
+            level = _level(mirror_from, src, proj, shape, lobe, param, lv, method, samples)
         if gain != 1.0 or not np.all(np.isfinite(level.faces)):
             faces = np.clip(level.faces.astype(np.float64) / gain, lo, hi)
             level = dataclasses.replace(level, faces=faces.astype(np.float32))
@@ -273,29 +269,51 @@ def _matched_size(proj, n: int) -> int:
     return EnvMap(np.zeros((6, n, n, 1), np.float32), cube).matched_size(proj)
 
 
-def _level(env, src, proj, shape, lobe, param, lv, method, samples, bins):
+class _Source:
+    """The input at the source cube's resolution ``n``, made as a method first
+    asks for it: ``bins`` (``direct``: the texels of ``small`` placed in an
+    ``n``² cube, :func:`lightprobe.lighting.convolve.source_bins`; no
+    conversion) or ``cube`` (``fis``: ``small`` resampled to one)."""
+
+    def __init__(self, small: EnvMap, n: int):
+        self.small, self.n = small, n
+
+    @functools.cached_property
+    def cube(self) -> EnvMap:
+        src = self.small.to(get_projection("cube"), self.n)
+        if not np.all(np.isfinite(src.faces)):
+            raise LightprobeError("the map's values overflow float32 when resampled to a cube")
+        return src
+
+    @functools.cached_property
+    def bins(self) -> cv.SourceBins:
+        # An input too large to place texel by texel in one go (a huge cube:
+        # lat-longs are reduced first) is converted first.
+        small = self.small if self.small.faces[..., 0].size <= MIRROR_DIRECT else self.cube
+        return cv.source_bins(small, self.n)
+
+
+def _level(env, src, proj, shape, lobe, param, lv, method, samples):
     """Prefiltered level ``lv`` of :func:`prefilter` at the texel centres of
-    ``proj`` at ``shape``, and the source bins of the direct method once made."""
+    ``proj`` at ``shape`` from ``src`` (a :class:`_Source`)."""
     size = proj.size_of(shape)
     if lv == 0 and (lobe in ("ggx", "charlie") and param == 0):
-        return env.to(proj, size), bins
+        return env.to(proj, size)
     inside = proj.solid_angles(shape) > 0
     if method == "direct":
-        if bins is None:
-            bins = cv.source_bins(src)
         dirs, _ = proj.directions(shape)
         power = param if lobe in ("phong", "phongbrdf", "blinn", "blinnbrdf") else None
-        out = cv.direct(bins, lobe_table(lobe, param), dirs, inside, power)
-        return EnvMap(out.reshape(*shape, -1), proj), bins
+        out = cv.direct(src.bins, lobe_table(lobe, param), dirs, inside, power)
+        return EnvMap(out.reshape(*shape, -1), proj)
     if method == "fis":
         # Each level has a quarter of the texels of the one before and a
         # wider lobe: give it twice the samples, for half the cost.
         count = min(samples * 2 ** max(lv - 1, 0), _MAX_SAMPLES)
-        return cv.fis(src, lobe_table(lobe, param), proj, shape, count), bins
+        return cv.fis(src.cube, lobe_table(lobe, param), proj, shape, count)
     dirs, _ = proj.directions(shape)
-    out = np.zeros((*shape, src.channels))
+    out = np.zeros((*shape, env.channels))
     out[inside] = cv.exact(env, dirs[inside], lobe_table(lobe, param))  # the input itself
-    return EnvMap(out.astype(np.float32), proj), bins
+    return EnvMap(out.astype(np.float32), proj)
 
 
 def exact(

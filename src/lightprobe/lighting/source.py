@@ -18,10 +18,12 @@ from typing import NamedTuple
 import numpy as np
 
 from ..envmap import EnvMap
-from ..resample import shrink
+from ..projections import get_projection
 
 #: Input values read per band (texels x channels): about 64 MB of float64 work.
 _BAND_VALUES = 1 << 23
+#: :func:`cube_bins` places this many input texels at a time (about 100 MB of work).
+_BIN_TEXELS = 1 << 20
 #: The reduced lat-long keeps at least this many times the source cube's
 #: face size across (a cube of n² faces matches a lat-long about 3.5 n wide).
 _OVERSAMPLE = 4
@@ -98,12 +100,78 @@ def reduce_latlong(env: EnvMap, k: int) -> EnvMap:
     (:func:`lightprobe.resample.shrink`): it keeps ``∫ L dω`` of the map."""
     if k == 1:
         return env
+    from ..resample import shrink  # the conversion's module: only a large input needs it
+
     return dataclasses.replace(env, faces=shrink(env.faces, env.projection, k))
+
+
+def cube_bins(env: EnvMap, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every texel of ``env`` placed in the texel of an ``n``² cube its centre
+    falls in: per cube texel ``val (6, n, n, C + 1)`` ``(Σ LΩ..., ΣΩ)`` and
+    ``wd (6, n, n, 4)`` ``(Σ w d, Σ w)`` with ``w = (Σ_c |L_c| / L̄ + 10⁻⁶) Ω``
+    (``L̄`` the map's mean ``Σ_c |L_c|``), float64, in lightprobe's frame.
+
+    Derivation.  The reference :func:`lightprobe.lighting.convolve.exact`
+    is ``Σ_j L_j K(n·d_j) Ω_j`` over the input's texels ``j`` at their
+    centres ``d_j``.  Grouping its terms by the cube texel ``B`` that holds
+    ``d_j`` changes nothing; the direct sum then replaces ``K(n·d_j)`` within
+    a group by ``K`` at the group's energy-weighted centroid, which is exact
+    to first order in the spread of the ``d_j`` about it (the spread is kept:
+    ``|Σ w d| / Σ w``).  So the source is the input's own texels, not a
+    resampling of them (which would also blur them by the conversion's area
+    filter), and no conversion plan is built.  A cube texel smaller than the
+    input's texels around it may hold none: it has no radiance and no solid
+    angle (it adds nothing to either sum) and sits at its own centre with the
+    least weight (``10⁻⁶`` of its solid angle), so that its blocks' centroids
+    stay defined.  Texels outside a disc projection's domain (``Ω = 0``) add
+    nothing.  Read :data:`_BIN_TEXELS` texels at a time.
+    """
+    cube = get_projection("cube")
+    c_n = env.channels
+    cells = 6 * n * n
+    area = env.solid_angles().reshape(-1)
+    rad = env.faces.reshape(-1, c_n)
+    # Σ_c |L_c| Ω and Ω are the two parts of w: summed apart, joined once the
+    # map's mean is known (one pass over the input).
+    sums = np.zeros((c_n + 1 + 4 + 4, cells))
+    dirs = env.projection.directions(env.shape)[0].reshape(-1, 3)
+    for i in range(0, area.size, _BIN_TEXELS):
+        a = area[i : i + _BIN_TEXELS]
+        keep = np.flatnonzero(a > 0)
+        a = a[keep]
+        d = dirs[i : i + _BIN_TEXELS][keep] @ env.frame.T
+        lin = rad[i : i + _BIN_TEXELS][keep].astype(np.float64)
+        face, u, v = cube.to_uv(d)
+        x = np.minimum((u * n).astype(np.int64), n - 1)
+        y = np.minimum((v * n).astype(np.int64), n - 1)
+        idx = (face * n + y) * n + x
+        mag = np.abs(lin[:, 0])
+        for c in range(c_n):
+            sums[c] += np.bincount(idx, lin[:, c] * a, cells)
+            if c:
+                mag += np.abs(lin[:, c])
+        sums[c_n] += np.bincount(idx, a, cells)
+        for k, w in ((c_n + 1, mag * a), (c_n + 5, a)):
+            for axis in range(3):
+                sums[k + axis] += np.bincount(idx, w * d[:, axis], cells)
+            sums[k + 3] += np.bincount(idx, w, cells)
+    total = float(np.sum(sums[c_n + 4]))  # Σ |L| Ω over the map
+    mean = total / (4 * np.pi)
+    wd = sums[c_n + 1 : c_n + 5] / (mean if mean > 0 else 1.0) + 1e-6 * sums[c_n + 5 :]
+    empty = wd[3] <= 0
+    if empty.any():
+        centre = cube.directions(cube.shape(n))[0].reshape(-1, 3)[empty]
+        floor = 1e-6 * cube.solid_angles(cube.shape(n)).reshape(-1)[empty]
+        wd[:3, empty] = (centre * floor[:, None]).T
+        wd[3, empty] = floor
+    val = sums[: c_n + 1].T.reshape(6, n, n, c_n + 1)
+    return np.ascontiguousarray(val), np.ascontiguousarray(wd.T.reshape(6, n, n, 4))
 
 
 __all__ = [
     "MapStats",
     "block_factor",
+    "cube_bins",
     "map_stats",
     "own_face",
     "reduce_latlong",
