@@ -136,11 +136,13 @@ def fine_size(table: np.ndarray, sizes: list[int]) -> int:
     cdf = np.cumsum(_theta_density(table))
     median = float(np.interp(0.5 * cdf[-1], cdf, THETA))
     sizes = sorted(sizes)
+    # the largest is the answer whatever its grid error: not computed for it
     return next(
         (
             s
             for s in sizes
-            if s >= max(2.0 / (_FINE * median), _MIN_FINE) and _grid_error(table, s) <= _GRID_TOL
+            if s >= max(2.0 / (_FINE * median), _MIN_FINE)
+            and (s == sizes[-1] or _grid_error(table, s) <= _GRID_TOL)
         ),
         sizes[-1],
     )

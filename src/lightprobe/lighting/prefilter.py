@@ -77,6 +77,10 @@ METHODS = ("direct", "fis", "exact")
 #: The mirror level is converted from the input itself up to this many texels
 #: (a 4k lat-long); from the banded reduction of a larger one.
 MIRROR_DIRECT = 1 << 23
+#: ``direct`` places the input's texels in the source cube up to this many
+#: (about 80 bytes of work a texel); a larger input (a huge cube: lat-longs
+#: are reduced first) is converted to the source cube first.
+BIN_DIRECT = 1 << 22
 #: The source cube is the input's resolution up to faces of this size, finer
 #: only where a lobe needs it (its bins take 88 bytes a texel).
 SOURCE_CAP = 512
@@ -287,9 +291,7 @@ class _Source:
 
     @functools.cached_property
     def bins(self) -> cv.SourceBins:
-        # An input too large to place texel by texel in one go (a huge cube:
-        # lat-longs are reduced first) is converted first.
-        small = self.small if self.small.faces[..., 0].size <= MIRROR_DIRECT else self.cube
+        small = self.small if self.small.faces[..., 0].size <= BIN_DIRECT else self.cube
         return cv.source_bins(small, self.n)
 
 

@@ -22,7 +22,7 @@ from ..projections import get_projection
 
 #: Input values read per band (texels x channels): about 64 MB of float64 work.
 _BAND_VALUES = 1 << 23
-#: :func:`cube_bins` places this many input texels at a time (about 100 MB of work).
+#: :func:`cube_bins` finds the cube texels of this many input texels at a time.
 _BIN_TEXELS = 1 << 20
 #: The reduced lat-long keeps at least this many times the source cube's
 #: face size across (a cube of n² faces matches a lat-long about 3.5 n wide).
@@ -105,6 +105,15 @@ def reduce_latlong(env: EnvMap, k: int) -> EnvMap:
     return dataclasses.replace(env, faces=shrink(env.faces, env.projection, k))
 
 
+def _turn(d: np.ndarray, frame: np.ndarray) -> np.ndarray:
+    """``d (N, 3) @ frame.T`` as three scaled columns added (a matrix product
+    with an inner size of 3 runs through BLAS's threads, tens of times slower
+    on a loaded machine); ``d`` itself for the identity."""
+    if np.array_equal(frame, np.eye(3)):
+        return d
+    return d[:, :1] * frame[:, 0] + d[:, 1:2] * frame[:, 1] + d[:, 2:] * frame[:, 2]
+
+
 def cube_bins(env: EnvMap, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Every texel of ``env`` placed in the texel of an ``n``² cube its centre
     falls in: per cube texel ``val (6, n, n, C + 1)`` ``(Σ LΩ..., ΣΩ)`` and
@@ -124,48 +133,43 @@ def cube_bins(env: EnvMap, n: int) -> tuple[np.ndarray, np.ndarray]:
     angle (it adds nothing to either sum) and sits at its own centre with the
     least weight (``10⁻⁶`` of its solid angle), so that its blocks' centroids
     stay defined.  Texels outside a disc projection's domain (``Ω = 0``) add
-    nothing.  Read :data:`_BIN_TEXELS` texels at a time.
+    nothing.
     """
     cube = get_projection("cube")
     c_n = env.channels
     cells = 6 * n * n
     area = env.solid_angles().reshape(-1)
     rad = env.faces.reshape(-1, c_n)
-    # Σ_c |L_c| Ω and Ω are the two parts of w: summed apart, joined once the
-    # map's mean is known (one pass over the input).
-    sums = np.zeros((c_n + 1 + 4 + 4, cells))
-    dirs = env.projection.directions(env.shape)[0].reshape(-1, 3)
-    for i in range(0, area.size, _BIN_TEXELS):
-        a = area[i : i + _BIN_TEXELS]
-        keep = np.flatnonzero(a > 0)
-        a = a[keep]
-        d = dirs[i : i + _BIN_TEXELS][keep] @ env.frame.T
-        lin = rad[i : i + _BIN_TEXELS][keep].astype(np.float64)
-        face, u, v = cube.to_uv(d)
+    keep = np.flatnonzero(area > 0)
+    a = area[keep]
+    lin = rad[keep].astype(np.float64)
+    mag = np.abs(lin[:, 0])
+    for c in range(1, c_n):
+        mag += np.abs(lin[:, c])
+    mean = float(mag @ a) / (4 * np.pi)
+    w = (mag / (mean if mean > 0 else 1.0) + 1e-6) * a
+    d = _turn(env.projection.directions(env.shape)[0].reshape(-1, 3)[keep], env.frame)
+    val, wd = np.zeros((c_n + 1, cells)), np.zeros((4, cells))
+    for i in range(0, a.size, _BIN_TEXELS):
+        part = slice(i, i + _BIN_TEXELS)
+        face, u, v = cube.to_uv(d[part])
         x = np.minimum((u * n).astype(np.int64), n - 1)
         y = np.minimum((v * n).astype(np.int64), n - 1)
         idx = (face * n + y) * n + x
-        mag = np.abs(lin[:, 0])
         for c in range(c_n):
-            sums[c] += np.bincount(idx, lin[:, c] * a, cells)
-            if c:
-                mag += np.abs(lin[:, c])
-        sums[c_n] += np.bincount(idx, a, cells)
-        for k, w in ((c_n + 1, mag * a), (c_n + 5, a)):
-            for axis in range(3):
-                sums[k + axis] += np.bincount(idx, w * d[:, axis], cells)
-            sums[k + 3] += np.bincount(idx, w, cells)
-    total = float(np.sum(sums[c_n + 4]))  # Σ |L| Ω over the map
-    mean = total / (4 * np.pi)
-    wd = sums[c_n + 1 : c_n + 5] / (mean if mean > 0 else 1.0) + 1e-6 * sums[c_n + 5 :]
+            val[c] += np.bincount(idx, lin[part, c] * a[part], cells)
+        val[c_n] += np.bincount(idx, a[part], cells)
+        for axis in range(3):
+            wd[axis] += np.bincount(idx, w[part] * d[part, axis], cells)
+        wd[3] += np.bincount(idx, w[part], cells)
     empty = wd[3] <= 0
     if empty.any():
         centre = cube.directions(cube.shape(n))[0].reshape(-1, 3)[empty]
         floor = 1e-6 * cube.solid_angles(cube.shape(n)).reshape(-1)[empty]
         wd[:3, empty] = (centre * floor[:, None]).T
         wd[3, empty] = floor
-    val = sums[: c_n + 1].T.reshape(6, n, n, c_n + 1)
-    return np.ascontiguousarray(val), np.ascontiguousarray(wd.T.reshape(6, n, n, 4))
+    val = np.ascontiguousarray(val.T).reshape(6, n, n, c_n + 1)
+    return val, np.ascontiguousarray(wd.T).reshape(6, n, n, 4)
 
 
 __all__ = [
