@@ -55,6 +55,10 @@ _CENTRE_REACH = 1.5
 #: (its test and the run of children it starts; measured on the Charlie and
 #: Phong levels of a 256² chain).
 _NEAR_COST = 4.0
+#: ``direct``: a fine texel of a coarse texel the horizon may cross (a lobe heavy
+#: against it, Charlie's sheen) is visited again, one at a time, to test it for the
+#: horizon's rule: about this many fine terms (measured on Charlie's 0.2 level).
+_RIM_COST = 7.0
 #: ``direct`` looks for a normal's near texels once per tile of _TILE² normals.
 _TILE = 8
 #: ``direct`` sums every fine texel for every output texel up to this many terms.
@@ -289,9 +293,10 @@ def direct(
     e_total, floor = bins.energy[fine]
     band = _band(table, e_total / floor if floor > 0 else np.inf, cdf[-1] * THETA[1])
     if band is not None:
-        b_coarse = min(options, key=lambda s: _band_cost(band, s, fine))
-        if _band_cost(band, b_coarse, fine) < two_scale_cost:
-            coarse = b_coarse
+        # the band against the two scales by their sums alone (as measured
+        # when the two were compared); its coarse size with the horizon's visits
+        if min(_band_cost(band, s, fine) for s in options) < two_scale_cost:
+            coarse = min(options, key=lambda s: _band_cost(band, s, fine, cdf))
         else:
             band = None
     g = fine // coarse
@@ -306,7 +311,7 @@ def direct(
     width = 2.0 / coarse  # a coarse texel's angular width at most
     # heavy: the lobe keeps weight within 1.5 widths of the horizon, the band
     # where the rim rule below decides
-    heavy = np.interp(np.pi / 2 - 1.5 * width, THETA, cdf) < (1 - 1e-4) * cdf[-1]
+    heavy = _heavy(cdf, width)
     if band is None:
         theta0 = _near_angle(table, width)[0]
         cos0 = np.cos(theta0) if theta0 < np.pi else -2.0
@@ -458,15 +463,31 @@ def _band(table: np.ndarray, ratio: float, norm: float):
     return float(a), float(b)
 
 
-def _band_cost(band, coarse: int, fine: int) -> float:
+def _heavy(cdf: np.ndarray, width: float) -> bool:
+    """Whether the lobe (its ``cdf`` on ``THETA``) keeps weight within 1.5
+    widths ``width`` of coarse texels from the horizon, the band where the rim rule decides."""
+    return bool(np.interp(np.pi / 2 - 1.5 * width, THETA, cdf) < (1 - 1e-4) * cdf[-1])
+
+
+def _band_cost(band, coarse: int, fine: int, cdf: np.ndarray | None = None) -> float:
     """Cost per output texel of the band sum with coarse texels of ``coarse``²
     faces, in fine terms: the fine texels of the band widened by a coarse
-    texel's reach, the coarse texels in it (``_NEAR_COST`` each), and the
-    coarse texels a tile scans (once per ``_TILE``² normals)."""
+    texel's reach, the coarse texels in it (``_NEAR_COST`` each), the
+    coarse texels a tile scans (once per ``_TILE``² normals), and for a lobe
+    heavy against the horizon (given its ``cdf``) the fine texels of the
+    coarse ones within a reach of it, visited again for the horizon's rule
+    (``_RIM_COST`` each: the fraction ``sin(reach)`` of the sphere)."""
     reach = _CENTRE_REACH / coarse
     hi, lo = np.cos(max(band[0] - reach, 0.0)), np.cos(min(band[1] + reach, np.pi))
     near = 6.0 * coarse * coarse * (hi - lo) / 2
-    return 6.0 * fine * fine * (hi - lo) / 2 + _NEAR_COST * near + 6.0 * coarse * coarse / _TILE**2
+    heavy = cdf is not None and _heavy(cdf, 2.0 / coarse)
+    rim = _RIM_COST * 6.0 * fine * fine * np.sin(reach) if heavy else 0.0
+    return (
+        6.0 * fine * fine * (hi - lo) / 2
+        + _NEAR_COST * near
+        + 6.0 * coarse * coarse / _TILE**2
+        + rim
+    )
 
 
 def _near_angle(table: np.ndarray, width: float) -> float:
