@@ -22,8 +22,10 @@ one's derivation is):
 
 - ``direct`` (default) sums the lobe over every texel of a cube source
   reduced until its texels are a fraction of the lobe's width, each texel at
-  the energy-weighted centroid of the source texels it holds (so a sun keeps
-  its exact position), with blocks standing in for their texels far from
+  the energy-weighted centroid of the input texels it holds (so a sun keeps
+  its exact position; the source cube is the input's own texels placed by
+  their centres, :func:`lightprobe.lighting.source.cube_bins`, not a
+  resampling), with blocks standing in for their texels far from
   ``n`` where ``K`` varies slowly; a lobe negligible outside a band of
   angles (a cosine power's cap, a sheen's ring) is summed over that band
   only.  It has no sampling noise and no

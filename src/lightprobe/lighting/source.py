@@ -8,6 +8,11 @@ filter the conversion to a cube would apply anyway, computed band by band in
 float64 without a copy of the input.  The
 statistics :func:`lightprobe.lighting.prefilter.prefilter` needs (non-finite
 count, peak, per-channel range) are gathered in the same bands.
+
+The ``direct`` method's source cube is then the (reduced) input's texels
+placed in the cube texel their centres fall in (:func:`cube_bins`): the
+reference's own terms grouped, with no conversion plan and none of the
+resampling kernels.
 """
 
 from __future__ import annotations
