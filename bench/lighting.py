@@ -437,9 +437,10 @@ def cmft_command(binary: Path, src: Path, out: Path, lobe: str, levels: int) -> 
     ]
 
 
-def whole_process(rounds: int, lobes=WHOLE_LOBES) -> str:
+def whole_process(rounds: int, lobes=WHOLE_LOBES, inputs=("1k", "2k")) -> str:
     """``python -m lightprobe prefilter`` against cmft, whole processes,
-    interleaved rounds (every case once a round), medians and ratios."""
+    interleaved rounds (every case once a round), medians and ratios, on the
+    ``inputs`` (``1k``, ``2k``) of :func:`whole_inputs`."""
     import tempfile
 
     sys.path.insert(0, str(ROOT / "bench"))
@@ -450,7 +451,7 @@ def whole_process(rounds: int, lobes=WHOLE_LOBES) -> str:
     env["PYTHONPATH"] = str(SRC) + os.pathsep + env.get("PYTHONPATH", "")
     with tempfile.TemporaryDirectory() as tmp_:
         tmp = Path(tmp_)
-        inputs = whole_inputs(tmp)
+        inputs = [p for p, k in zip(whole_inputs(tmp), ("1k", "2k"), strict=True) if k in inputs]
         cases = []  # (input, lobe, levels, tool, command)
         for src in inputs:
             for lobe in lobes:
@@ -519,6 +520,7 @@ def main(argv=None) -> int:
     ap.add_argument("--method", default="direct", choices=pf.METHODS[:2], help="for accuracy")
     ap.add_argument("--rounds", type=int, default=3, help="whole-process rounds")
     ap.add_argument("--lobes", default=",".join(WHOLE_LOBES), help="whole-process lobes")
+    ap.add_argument("--inputs", default="1k,2k", help="whole-process inputs: 1k, 2k or both")
     ap.add_argument(
         "--sections", default="speed,whole,accuracy", help="any of speed, whole, accuracy"
     )
@@ -541,7 +543,7 @@ def main(argv=None) -> int:
             "same input, same specular power per level)",
             flush=True,
         )
-        print(whole_process(args.rounds, args.lobes.split(",")), flush=True)
+        print(whole_process(args.rounds, args.lobes.split(","), args.inputs.split(",")), flush=True)
     if not args.no_accuracy and "accuracy" in sections:
         maps = sorted([*DATA.glob("*.hdr"), *DATA.glob("*.exr")]) if DATA.exists() else []
         if args.quick:
