@@ -18,13 +18,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .. import resample as rs
 from ..envmap import EnvMap
 from ..errors import LightprobeError
 from ..kernels import lighting as kl
 from ..parallel import threads
 from ..projections import get_projection
 from .brdf_lut import hammersley
+from .source import cube_bins
 
 #: The angles ``θ`` from ``n`` on which lobes are tabulated.
 THETA = np.linspace(0.0, np.pi, 1 << 14)
@@ -55,6 +55,10 @@ _CENTRE_REACH = 1.5
 #: (its test and the run of children it starts; measured on the Charlie and
 #: Phong levels of a 256² chain).
 _NEAR_COST = 4.0
+#: ``direct``: a fine texel of a coarse texel the horizon may cross (a lobe heavy
+#: against it, Charlie's sheen) is visited again, one at a time, to test it for the
+#: horizon's rule: about this many fine terms (measured on Charlie's 0.2 level).
+_RIM_COST = 7.0
 #: ``direct`` looks for a normal's near texels once per tile of _TILE² normals.
 _TILE = 8
 #: ``direct`` sums every fine texel for every output texel up to this many terms.
@@ -81,30 +85,29 @@ class SourceBins(NamedTuple):
     energy: dict
 
 
-def source_bins(src: EnvMap) -> SourceBins:
-    """Every power-of-two reduction of a cube source: per texel ``(Σ LΩ..., ΣΩ)`` and
-    ``(Σ w d, Σ w)`` over its texels with ``w = (Σ_c |L_c| + ε) Ω``, by face size,
-    and the statistics :func:`direct` needs of them (a :class:`SourceBins`)."""
-    area = src.solid_angles().astype(np.float64)
-    rad = src.faces.astype(np.float64)
-    val = np.concatenate([rad * area[..., None], area[..., None]], axis=-1)
-    # The weights relative to the mean |L| (scale-free, so neither a black map
-    # nor FLT_MAX texels under- or overflow), plus 1e-6 of it: a texel with no
-    # energy sits at its geometric centre, and every weight is positive, so a
-    # block's Σ w d (within one face) is never the zero vector.
-    mag = _abs_sum(rad)
-    mean = float(np.sum(mag * area)) / (4 * np.pi)
-    w = (mag / (mean if mean > 0 else 1.0) + 1e-6) * area
-    wd = np.concatenate([w[..., None] * src.directions(), w[..., None]], axis=-1)
-    chans = range(rad.shape[-1])
-    lo = np.array([rad[..., c].min() for c in chans])
-    hi = np.array([rad[..., c].max() for c in chans])
+def source_bins(src: EnvMap, size: int | None = None) -> SourceBins:
+    """Every power-of-two reduction of the texels of ``src`` (any map) placed in a
+    ``size``² cube (:func:`lightprobe.lighting.source.cube_bins`; default: a cube
+    ``src``'s own size): per cube texel ``(Σ LΩ..., ΣΩ)`` and ``(Σ w d, Σ w)``,
+    by face size, and the statistics :func:`direct` needs of them (a
+    :class:`SourceBins`)."""
+    n = src.size if size is None else size
+    # The weights w are relative to the mean |L| (scale-free, so neither a black
+    # map nor FLT_MAX texels under- or overflow), plus 1e-6 of it: a texel
+    # with no energy sits at its geometric centre, and every weight is
+    # positive, so a block's Σ w d (within one face) is never the zero vector.
+    val, wd = cube_bins(src, n)
+    live = src.solid_angles() > 0
+    chans = range(src.channels)
+    lo = np.array([src.faces[..., c][live].min() for c in chans], np.float64)
+    hi = np.array([src.faces[..., c][live].max() for c in chans], np.float64)
     out, energy = {}, {}
-    n = src.size
     while True:
         out[n] = (val, wd)
         e = _abs_sum(val[..., :-1])
-        energy[n] = (float(np.sum(e)), float(np.min(e / val[..., -1])))
+        held = val[..., -1] > 0  # a texel finer than the input's may hold none
+        floor = float(np.min(e[held] / val[..., -1][held])) if held.any() else 0.0
+        energy[n] = (float(np.sum(e)), floor)
         if n % 2 or n <= 2:
             break
         n //= 2
@@ -137,11 +140,13 @@ def fine_size(table: np.ndarray, sizes: list[int]) -> int:
     cdf = np.cumsum(_theta_density(table))
     median = float(np.interp(0.5 * cdf[-1], cdf, THETA))
     sizes = sorted(sizes)
+    # the largest is the answer whatever its grid error: not computed for it
     return next(
         (
             s
             for s in sizes
-            if s >= max(2.0 / (_FINE * median), _MIN_FINE) and _grid_error(table, s) <= _GRID_TOL
+            if s >= max(2.0 / (_FINE * median), _MIN_FINE)
+            and (s == sizes[-1] or _grid_error(table, s) <= _GRID_TOL)
         ),
         sizes[-1],
     )
@@ -288,9 +293,10 @@ def direct(
     e_total, floor = bins.energy[fine]
     band = _band(table, e_total / floor if floor > 0 else np.inf, cdf[-1] * THETA[1])
     if band is not None:
-        b_coarse = min(options, key=lambda s: _band_cost(band, s, fine))
-        if _band_cost(band, b_coarse, fine) < two_scale_cost:
-            coarse = b_coarse
+        # the band against the two scales by their sums alone (as measured
+        # when the two were compared); its coarse size with the horizon's visits
+        if min(_band_cost(band, s, fine) for s in options) < two_scale_cost:
+            coarse = min(options, key=lambda s: _band_cost(band, s, fine, cdf))
         else:
             band = None
     g = fine // coarse
@@ -305,7 +311,7 @@ def direct(
     width = 2.0 / coarse  # a coarse texel's angular width at most
     # heavy: the lobe keeps weight within 1.5 widths of the horizon, the band
     # where the rim rule below decides
-    heavy = np.interp(np.pi / 2 - 1.5 * width, THETA, cdf) < (1 - 1e-4) * cdf[-1]
+    heavy = _heavy(cdf, width)
     if band is None:
         theta0 = _near_angle(table, width)[0]
         cos0 = np.cos(theta0) if theta0 < np.pi else -2.0
@@ -457,15 +463,31 @@ def _band(table: np.ndarray, ratio: float, norm: float):
     return float(a), float(b)
 
 
-def _band_cost(band, coarse: int, fine: int) -> float:
+def _heavy(cdf: np.ndarray, width: float) -> bool:
+    """Whether the lobe (its ``cdf`` on ``THETA``) keeps weight within 1.5
+    widths ``width`` of coarse texels from the horizon, the band where the rim rule decides."""
+    return bool(np.interp(np.pi / 2 - 1.5 * width, THETA, cdf) < (1 - 1e-4) * cdf[-1])
+
+
+def _band_cost(band, coarse: int, fine: int, cdf: np.ndarray | None = None) -> float:
     """Cost per output texel of the band sum with coarse texels of ``coarse``²
     faces, in fine terms: the fine texels of the band widened by a coarse
-    texel's reach, the coarse texels in it (``_NEAR_COST`` each), and the
-    coarse texels a tile scans (once per ``_TILE``² normals)."""
+    texel's reach, the coarse texels in it (``_NEAR_COST`` each), the
+    coarse texels a tile scans (once per ``_TILE``² normals), and for a lobe
+    heavy against the horizon (given its ``cdf``) the fine texels of the
+    coarse ones within a reach of it, visited again for the horizon's rule
+    (``_RIM_COST`` each: the fraction ``sin(reach)`` of the sphere)."""
     reach = _CENTRE_REACH / coarse
     hi, lo = np.cos(max(band[0] - reach, 0.0)), np.cos(min(band[1] + reach, np.pi))
     near = 6.0 * coarse * coarse * (hi - lo) / 2
-    return 6.0 * fine * fine * (hi - lo) / 2 + _NEAR_COST * near + 6.0 * coarse * coarse / _TILE**2
+    heavy = cdf is not None and _heavy(cdf, 2.0 / coarse)
+    rim = _RIM_COST * 6.0 * fine * fine * np.sin(reach) if heavy else 0.0
+    return (
+        6.0 * fine * fine * (hi - lo) / 2
+        + _NEAR_COST * near
+        + 6.0 * coarse * coarse / _TILE**2
+        + rim
+    )
 
 
 def _near_angle(table: np.ndarray, width: float) -> float:
@@ -546,6 +568,8 @@ def fis(src: EnvMap, table: np.ndarray, proj, shape, samples: int) -> EnvMap:
 
         L̃(n) = (1/N) Σ_k L_clip(l_k, lod_k) + Σ_j K(n·d_j) E_j Ω_j / ∫ K dω.
     """
+    from .. import resample as rs  # the conversion's module: the other methods need none of it
+
     cube = src.projection
     cos_t, sin_t, phi, pdf = _samples(table, samples)
     omega_p = 4 * np.pi / (6 * src.size**2)

@@ -8,6 +8,11 @@ filter the conversion to a cube would apply anyway, computed band by band in
 float64 without a copy of the input.  The
 statistics :func:`lightprobe.lighting.prefilter.prefilter` needs (non-finite
 count, peak, per-channel range) are gathered in the same bands.
+
+The ``direct`` method's source cube is then the (reduced) input's texels
+placed in the cube texel their centres fall in (:func:`cube_bins`): the
+reference's own terms grouped, with no conversion plan and none of the
+resampling kernels.
 """
 
 from __future__ import annotations
@@ -18,10 +23,12 @@ from typing import NamedTuple
 import numpy as np
 
 from ..envmap import EnvMap
-from ..resample import shrink
+from ..projections import get_projection
 
 #: Input values read per band (texels x channels): about 64 MB of float64 work.
 _BAND_VALUES = 1 << 23
+#: :func:`cube_bins` finds the cube texels of this many input texels at a time.
+_BIN_TEXELS = 1 << 20
 #: The reduced lat-long keeps at least this many times the source cube's
 #: face size across (a cube of n² faces matches a lat-long about 3.5 n wide).
 _OVERSAMPLE = 4
@@ -98,12 +105,82 @@ def reduce_latlong(env: EnvMap, k: int) -> EnvMap:
     (:func:`lightprobe.resample.shrink`): it keeps ``∫ L dω`` of the map."""
     if k == 1:
         return env
+    from ..resample import shrink  # the conversion's module: only a large input needs it
+
     return dataclasses.replace(env, faces=shrink(env.faces, env.projection, k))
+
+
+def _turn(d: np.ndarray, frame: np.ndarray) -> np.ndarray:
+    """``d (N, 3) @ frame.T`` as three scaled columns added (a matrix product
+    with an inner size of 3 runs through BLAS's threads, tens of times slower
+    on a loaded machine); ``d`` itself for the identity."""
+    if np.array_equal(frame, np.eye(3)):
+        return d
+    return d[:, :1] * frame[:, 0] + d[:, 1:2] * frame[:, 1] + d[:, 2:] * frame[:, 2]
+
+
+def cube_bins(env: EnvMap, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every texel of ``env`` placed in the texel of an ``n``² cube its centre
+    falls in: per cube texel ``val (6, n, n, C + 1)`` ``(Σ LΩ..., ΣΩ)`` and
+    ``wd (6, n, n, 4)`` ``(Σ w d, Σ w)`` with ``w = (Σ_c |L_c| / L̄ + 10⁻⁶) Ω``
+    (``L̄`` the map's mean ``Σ_c |L_c|``), float64, in lightprobe's frame.
+
+    Derivation.  The reference :func:`lightprobe.lighting.convolve.exact`
+    is ``Σ_j L_j K(n·d_j) Ω_j`` over the input's texels ``j`` at their
+    centres ``d_j``.  Grouping its terms by the cube texel ``B`` that holds
+    ``d_j`` changes nothing; the direct sum then replaces ``K(n·d_j)`` within
+    a group by ``K`` at the group's energy-weighted centroid, which is exact
+    to first order in the spread of the ``d_j`` about it (the spread is kept:
+    ``|Σ w d| / Σ w``).  So the source is the input's own texels, not a
+    resampling of them (which would also blur them by the conversion's area
+    filter), and no conversion plan is built.  A cube texel smaller than the
+    input's texels around it may hold none: it has no radiance and no solid
+    angle (it adds nothing to either sum) and sits at its own centre with the
+    least weight (``10⁻⁶`` of its solid angle), so that its blocks' centroids
+    stay defined.  Texels outside a disc projection's domain (``Ω = 0``) add
+    nothing.
+    """
+    cube = get_projection("cube")
+    c_n = env.channels
+    cells = 6 * n * n
+    area = env.solid_angles().reshape(-1)
+    rad = env.faces.reshape(-1, c_n)
+    keep = np.flatnonzero(area > 0)
+    a = area[keep]
+    lin = rad[keep].astype(np.float64)
+    mag = np.abs(lin[:, 0])
+    for c in range(1, c_n):
+        mag += np.abs(lin[:, c])
+    mean = float(mag @ a) / (4 * np.pi)
+    w = (mag / (mean if mean > 0 else 1.0) + 1e-6) * a
+    d = _turn(env.projection.directions(env.shape)[0].reshape(-1, 3)[keep], env.frame)
+    val, wd = np.zeros((c_n + 1, cells)), np.zeros((4, cells))
+    for i in range(0, a.size, _BIN_TEXELS):
+        part = slice(i, i + _BIN_TEXELS)
+        face, u, v = cube.to_uv(d[part])
+        x = np.minimum((u * n).astype(np.int64), n - 1)
+        y = np.minimum((v * n).astype(np.int64), n - 1)
+        idx = (face * n + y) * n + x
+        for c in range(c_n):
+            val[c] += np.bincount(idx, lin[part, c] * a[part], cells)
+        val[c_n] += np.bincount(idx, a[part], cells)
+        for axis in range(3):
+            wd[axis] += np.bincount(idx, w[part] * d[part, axis], cells)
+        wd[3] += np.bincount(idx, w[part], cells)
+    empty = wd[3] <= 0
+    if empty.any():
+        centre = cube.directions(cube.shape(n))[0].reshape(-1, 3)[empty]
+        floor = 1e-6 * cube.solid_angles(cube.shape(n)).reshape(-1)[empty]
+        wd[:3, empty] = (centre * floor[:, None]).T
+        wd[3, empty] = floor
+    val = np.ascontiguousarray(val.T).reshape(6, n, n, c_n + 1)
+    return val, np.ascontiguousarray(wd.T).reshape(6, n, n, 4)
 
 
 __all__ = [
     "MapStats",
     "block_factor",
+    "cube_bins",
     "map_stats",
     "own_face",
     "reduce_latlong",
