@@ -2,8 +2,10 @@
 rows built) against the one-shot plan, at sizes small enough to force many tiles.
 
 Truth: the plan's operator rows before they are packed (float32 weights over
-level-0 source texels, applied here in float64): the streamed result is that
-operator applied, to 1e-6.  With the energy step, the packed plan's result
+level-0 source texels, applied here in float64): the streamed result with the
+plan's taps everywhere (``method="stream-plan"``) is that operator applied, to
+1e-6.  (The column-halved levels a lat-long's thin footprints read by default
+are tested against a brute-force area integral in test_stream_rips.py.)  With the energy step, the packed plan's result
 (16-bit weights: a few 1e-5 of the map's range apart) and ∫ L dω summed here
 in float64 from the projections' solid angles.
 """
@@ -63,7 +65,7 @@ def test_stream_is_the_plans_operator_applied(src, src_shape, dst, size, rot):
     x = sunny(src_shape, seed=3)
     truth = _rows_applied(x, sp, dp, shape, m)
     for tile in (TINY, None):  # dozens of tiles, one tile
-        out = rs.resample(x, sp, dp, shape, m, preserve_energy=False, method="stream",
+        out = rs.resample(x, sp, dp, shape, m, preserve_energy=False, method="stream-plan",
                           tile_bytes=tile)  # fmt: skip
         assert out.dtype == np.float32 and out.shape == truth.shape
         np.testing.assert_allclose(out, truth, rtol=1e-6, atol=1e-6 * float(np.abs(truth).max()))
@@ -76,7 +78,7 @@ def test_stream_with_energy_step_is_the_one_shot_plans(src, src_shape, dst, size
     m = None if rot is None else rotation_matrix(*rot)
     x = sunny(src_shape, seed=1)
     whole = rs.resample(x, sp, dp, shape, m, method="plan")
-    out = rs.resample(x, sp, dp, shape, m, method="stream", tile_bytes=TINY)
+    out = rs.resample(x, sp, dp, shape, m, method="stream-plan", tile_bytes=TINY)
     # the plan's 16-bit weights: within 2e-5 each of the row's largest
     np.testing.assert_allclose(out, whole, rtol=1e-4, atol=3e-5 * float(np.abs(whole).max()))
     np.testing.assert_allclose(energy(out, dp), energy(x, sp), rtol=2e-6)
@@ -102,7 +104,7 @@ def test_stream_of_zero_and_non_finite_maps_is_the_plans():
     x[0, 20, 40, 1] = np.inf
     for keep in (False, True):
         whole = rs.resample(x, sp, dp, shape, method="plan", preserve_energy=keep)
-        out = rs.resample(x, sp, dp, shape, method="stream", tile_bytes=TINY,
+        out = rs.resample(x, sp, dp, shape, method="stream-plan", tile_bytes=TINY,
                           preserve_energy=keep)  # fmt: skip
         assert np.array_equal(np.isnan(out), np.isnan(whole))
         assert np.array_equal(np.isposinf(out), np.isposinf(whole))

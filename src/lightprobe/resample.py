@@ -82,6 +82,7 @@ from .kernels import stream as ks
 from .kernels import thread_count
 from .parallel import threads
 from .projections import Projection
+from .projections.kinds import CUBE, LATLONG
 
 #: Most samples along the short axis of an output texel's footprint before a
 #: coarser pyramid level is used.
@@ -618,9 +619,11 @@ def resample(
     texels at a time with no rows built (:func:`stream`): memory is then the
     source, the output and its pyramid, whatever the plan's size.
 
-    ``method`` forces one way: ``"plan"``, ``"stream"`` or ``"tiled"`` (the
-    plan's rows built and applied a tile at a time and dropped,
-    :func:`tiled`: the plan's exact weights, at the plan's build cost);
+    ``method`` forces one way: ``"plan"``, ``"stream"``, ``"stream-plan"``
+    (streamed with the plan's taps everywhere, no column-halved levels: the
+    plan's operator exactly) or ``"tiled"`` (the plan's rows built and
+    applied a tile at a time and dropped, :func:`tiled`: the plan's exact
+    weights, at the plan's build cost);
     ``tile_bytes`` alone means ``"tiled"``.  A tile takes about
     ``tile_bytes`` (default :data:`TILE_BYTES` tiled, :data:`STREAM_TILE`
     texels streamed).
@@ -640,7 +643,8 @@ def resample(
         m = np.eye(3) if matrix is None else np.asarray(matrix, np.float64)
         b = _builder(src, src_shape, dst, dst_shape, m, kmax)
         run = tiled if how == "tiled" else stream
-        out = run(b, flat, src, src_shape, dst, dst_shape, preserve_energy, tile_bytes)
+        args = (b, flat, src, src_shape, dst, dst_shape, preserve_energy, tile_bytes)
+        out = run(*args, rips=False) if how == "stream-plan" else run(*args)
         return out.reshape(*dst_shape, c_n)
     p = plan(src, src_shape, dst, dst_shape, matrix, kmax)
     spk, delta = np.empty(0, np.int64), np.empty((0, c_n), np.float32)
@@ -663,7 +667,7 @@ def resample(
     return out.reshape(*dst_shape, c_n)
 
 
-METHODS = ("plan", "stream", "tiled")
+METHODS = ("plan", "stream", "stream-plan", "tiled")
 
 
 def _method(method, tile_bytes, src_shape, dst_shape) -> str:
@@ -846,8 +850,17 @@ def _energy_finish(out, tables, spk, excess, hits, totals, per):
 #: Output texels a tile of a streamed conversion holds, by default.
 STREAM_TILE = 1 << 20
 #: Bytes an output texel of a streamed tile takes: its level, grid and
-#: sample count, whether it reads a bright texel, its solid angle.
-_STREAM_TEXEL = 32
+#: sample count, whether it reads a bright texel, its solid angle, its
+#: column halvings and grid there (:class:`kernels.stream.Rips`).
+_STREAM_TEXEL = 41
+#: Outputs whose streamed texels may read column-halved levels: every
+#: sample of a texel is inside the map (no rim to count samples against).
+_RIP_OUTPUTS = (CUBE, LATLONG)
+#: Rows of a lat-long level kept with columns halved ``a`` times: those within
+#: ``asin(RIP_BAND 2^(1 - a))`` of a pole (and 4 more), where footprints are
+#: ``2^a`` times wider than tall (a cube texel's is about ``1 / sin θ``
+#: times); beyond that a texel reads fewer halvings.
+RIP_BAND = 0.6
 
 
 def stream(
@@ -859,6 +872,7 @@ def stream(
     dst_shape: tuple[int, int, int],
     preserve_energy: bool = True,
     tile_bytes: int | None = None,
+    rips: bool = True,
 ) -> np.ndarray:
     """:func:`resample` with no operator rows at all: each output texel's taps
     evaluated on the source's padded pyramid, a tile of output texels at a
@@ -871,6 +885,16 @@ def stream(
     the result is the plan's operator applied, in float64 weights where the
     plan keeps 16-bit ones (:func:`kernels.stream.stream_texels`).  No sort,
     merge or expansion: one pass over the samples.
+
+    With ``rips`` (and a lat-long source, a cube or lat-long output), a texel
+    whose footprint is more than :data:`kernels.stream.ASPECT` times wider
+    in source columns than tall in rows (near the poles) reads a level of
+    the pyramid with its columns halved instead (:class:`_Rips`), on a grid
+    sized to that level: a few samples where the plan takes up to
+    :data:`_NMAX`.  Those texels are then a box-filtered mean of the source
+    over the footprint whose box is ``2^a`` texels wide along the rows, not
+    the plan's finer sum; the others are the plan's.  The energy step below
+    is the same, so ∫ L dω is still exact.
 
     The energy step is the plan's, gathered as :func:`tiled` gathers it:
     ``Σ Ω_i (W L)_i`` from each tile's output, and for the few output texels
@@ -892,6 +916,7 @@ def stream(
     spk, excess, e_in, e_abs = _energy_inputs(flat, src_rows, width, energy)
     lay = source_layout(src, src_shape, b.nlev)
     pyr = _Levels(flat, src_shape, lay, spk)
+    rip = _Rips(lay, c_n, rips and src.kind == LATLONG and dst.kind in _RIP_OUTPUTS)
     taps = (b.src, b.dst, b.m, b.lw, b.lh, b.offsets)
     per = STREAM_TILE if tile_bytes is None else max(int(tile_bytes) // _STREAM_TEXEL, 1)
     out = np.empty((n_tex, c_n), np.float32)
@@ -902,11 +927,12 @@ def stream(
         area = span_areas(dst_rows, dst_shape[2], t0, t1)
         part = out[t0:t1]
         with progress.span(t0 / n_tex, t1 / n_tex):
-            lev, nx, ny, cnt = _sample_counts(b, t0, area)
-            pyr.build(int(lev[cnt > 0].max(initial=0)))
+            lev, nx, ny, cnt, grids = _stream_counts(b, t0, area, rip)
+            pyr.build(int((lev + grids.a)[cnt > 0].max(initial=0)))
+            rip.build(pyr.values, lev, grids.a)
             hit = np.zeros(t1 - t0, np.uint8)
             threads(ks.stream_texels, ks.CHUNKS, taps, pyr.args(), t0, lev, nx, ny, cnt, part, hit,
-                    grain=1)  # fmt: skip
+                    grids, grain=1)  # fmt: skip
             if energy:
                 e_w += area @ part.astype(np.float64)
             read = np.flatnonzero(hit)
@@ -915,7 +941,7 @@ def stream(
                 keep = np.where(hit[a:z] > 0, cnt[a:z], 0)
                 reads.append((t0 + a, (lev[a:z].copy(), nx[a:z].copy(), ny[a:z].copy(), keep)))
             progress.report(1.0)
-    del pyr  # the pyramid's values, before the seam redirect takes their place
+    del pyr, rip  # the pyramid's values, before the seam redirect takes their place
     hits = []
     if reads:  # the rows of the texels that read a bright texel, as the plan builds them
         redirect = _redirect(lay)
@@ -931,6 +957,79 @@ def stream(
         _energy_finish(out, (src_rows, dst_rows, dst_shape[2], width), spk, excess, hits,
                        (e_in, e_abs, e_w), per)  # fmt: skip
     return out
+
+
+def _stream_counts(b: _Builder, t0: int, dst_area: np.ndarray, rip: "_Rips"):
+    """:func:`_sample_counts` of output texels ``t0 : t0 + dst_area.size`` and
+    their column halvings and grids (:func:`kernels.stream.stream_counts`):
+    ``(lev, nx, ny, cnt, kernels.stream.Rips)``."""
+    n = dst_area.size
+    dst_area = readonly(dst_area)
+    lev, nx, ny, cnt = (np.zeros(n, np.int32) for _ in range(4))
+    grids = rip.grids(n)
+    args = (4, float(b.kmax), float(_NMAX), _SLACK, b.nlev)
+    threads(ks.stream_counts, n, b.src, b.dst, b.m, t0, dst_area, args, lev, nx, ny, cnt, grids,
+            grain=64)  # fmt: skip
+    return lev, nx, ny, cnt, grids
+
+
+class _Rips:
+    """The levels of a lat-long source's pyramid with their columns halved
+    (:class:`kernels.stream.Rips`), for the rows near the poles
+    (:data:`RIP_BAND`), built as tiles need them; none where not ``enabled``
+    (or not a one-face map whose texels are all valid)."""
+
+    def __init__(self, lay: SourceLayout, c_n: int, enabled: bool):
+        self.lay = lay
+        levels = len(lay.shapes)
+        tabs = []
+        total = 0
+        if enabled and lay.shapes[0][0] == 1 and lay.all_valid:
+            for _, hl, wl in lay.shapes:
+                row, wr, nb = [(-1, 0, 0, 0)], wl, hl
+                while wr % 2 == 0 and wr >= 8:
+                    wr //= 2
+                    band = min(1.0, RIP_BAND * 2.0 ** (2 - len(row)))
+                    nb = min(nb, int(np.ceil(hl * np.arcsin(band) / np.pi)) + 4)
+                    nb = hl if 2 * nb >= hl else nb
+                    row.append((total, nb, hl, wr))
+                    total += (hl if nb == hl else 2 * nb) * wr
+                tabs.append(row)
+        n_a = max((len(r) for r in tabs), default=0)
+        self.tab = np.full((len(tabs), n_a, 4), -1, np.int64)
+        for lv, row in enumerate(tabs):
+            self.tab[lv, : len(row)] = row
+        # Pages of levels never built are never touched: they cost nothing.
+        self.values = np.empty((total, c_n), np.float32)
+        self.built = np.zeros(levels, np.int64)  # halvings built at each level
+        self.none = np.zeros(0, np.int32)
+
+    def grids(self, n: int) -> ks.Rips:
+        """Empty per-texel halvings and grids for a tile of ``n`` texels."""
+        return ks.Rips(self.values, self.tab, np.zeros(n, np.uint8), np.zeros(n, np.int32),
+                       np.zeros(n, np.int32))  # fmt: skip
+
+    def build(self, pyramid: np.ndarray, lev: np.ndarray, a: np.ndarray) -> None:
+        """The halvings texels at levels ``lev`` read (``a``), from ``pyramid``'s
+        values (built up to those levels)."""
+        sel = np.flatnonzero(a)
+        if not sel.size:
+            return
+        need = np.zeros(self.built.size, np.int64)
+        np.maximum.at(need, lev[sel], a[sel].astype(np.int64))
+        lay = self.lay
+        for lv in np.flatnonzero(need > self.built):
+            _, hl, wl = lay.shapes[lv]
+            for k in range(int(self.built[lv]) + 1, int(need[lv]) + 1):
+                if k == 1:
+                    prev = pyramid
+                    prev_tab = (int(lay.offsets[lv]) + wl + 3, hl, hl, wl + 2)
+                else:
+                    prev, prev_tab = self.values, tuple(int(v) for v in self.tab[lv, k - 1])
+                tab = tuple(int(v) for v in self.tab[lv, k])
+                rows = hl if tab[1] == hl else 2 * tab[1]
+                threads(ks.rip_halve, rows, prev, prev_tab, self.values, tab, grain=16)
+            self.built[lv] = need[lv]
 
 
 class _Levels:

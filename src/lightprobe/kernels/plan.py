@@ -115,9 +115,11 @@ def _edge(kind, basis, rx, ry, h, w, face, x, y, ox, oy):
 
 
 @nb.njit(cache=True)
-def footprint(src, dst, m, face, x, y):
-    """Extent of output texel ``(face, x, y)`` in source pixels along the output's
-    x and y, and the thinnest width of its footprint (all in level-0 texels).
+def footprint_axes(src, dst, m, face, x, y):
+    """The edge vectors of output texel ``(face, x, y)`` in the source's pixel
+    axes: ``(a0, b0)`` for the output's x edge and ``(a1, b1)`` for its y edge,
+    in level-0 source texels along the source's x and y, and the source
+    texel coordinates ``(px, py)`` of its centre.
 
     The texel's edge vectors ``t`` (in the source frame) are written in the
     source's pixel axes ``e = ∂d/∂x, ∂d/∂y`` by least squares.
@@ -142,12 +144,29 @@ def footprint(src, dst, m, face, x, y):
     a0, b0 = (g22 * p - g12 * q) / det, (g11 * q - g12 * p) / det
     p, q = ex * tyx + ey * tyy + ez * tyz, fx * tyx + fy * tyy + fz * tyz
     a1, b1 = (g22 * p - g12 * q) / det, (g11 * q - g12 * p) / det
+    return a0, b0, a1, b1, px, py
+
+
+@nb.njit(cache=True, inline="always")
+def footprint_extent(src, a0, b0, a1, b1):
+    """:func:`footprint`'s extents from :func:`footprint_axes`'s edge vectors."""
+    _, _, _, _, _, sh, sw = src
     cap = float(max(sh, sw))
     len_x = min(max(max(abs(a0), abs(b0)), 1e-6), cap)
     len_y = min(max(max(abs(a1), abs(b1)), 1e-6), cap)
     longest = max(math.hypot(a0, b0), math.hypot(a1, b1), 1e-12)
     minor = min(max(abs(a0 * b1 - a1 * b0) / longest, 1e-6), cap)
     return len_x, len_y, minor
+
+
+@nb.njit(cache=True)
+def footprint(src, dst, m, face, x, y):
+    """Extent of output texel ``(face, x, y)`` in source pixels along the output's
+    x and y, and the thinnest width of its footprint (all in level-0 texels),
+    from its edge vectors in the source's pixel axes (:func:`footprint_axes`).
+    """
+    a0, b0, a1, b1, _, _ = footprint_axes(src, dst, m, face, x, y)
+    return footprint_extent(src, a0, b0, a1, b1)
 
 
 @nb.njit(cache=True, nogil=True, _nrt=False)
@@ -157,33 +176,47 @@ def sample_counts(
     """Pass 1: level, sample grid and number of valid samples of output texels
     ``t0 + lo:t0 + hi``, into ``[lo:hi]`` of ``lev, nx, ny, cnt`` (and
     ``dst_area``, their solid angles): a whole map from ``t0 = 0``, or a tile."""
-    dk, db, drx, dry, _, dh, dw = dst
-    has_rim = dk == SPHERE or dk == ANGULAR or dk == PARABOLOID
     for t in range(lo, hi):
         cnt[t] = 0
         if dst_area[t] <= 0.0:
             continue
-        g = t0 + t
-        face, y, x = g // (dh * dw), (g // dw) % dh, g % dw
-        len_x, len_y, minor = footprint(src, dst, m, face, float(x), float(y))
-        lv = max(math.log2(minor / kmax), 0.5 * math.log2(len_x * len_y / nmax))
-        lv = min(max(math.ceil(lv - 1e-9), 0.0), nlev - 1.0)
-        scale = 2.0**lv
-        kx = int(min(max(math.ceil(len_x / scale - slack), 1.0), nmax))
-        ky = int(min(max(math.ceil(len_y / scale - slack), 1.0), nmax))
-        if not direction_at(dk, db, drx, dry, dh, dw, face, float(x), float(y))[3]:
-            kx, ky = max(kx, rim_min), max(ky, rim_min)  # the rim crosses it
-        if not has_rim:
-            n = kx * ky
-        else:
-            n = 0
-            for j in range(ky):
-                for i in range(kx):
-                    sx = x - 0.5 + (i + 0.5) / kx
-                    sy = y - 0.5 + (j + 0.5) / ky
-                    n += direction_at(dk, db, drx, dry, dh, dw, face, sx, sy)[3]
-        lev[t], nx[t], ny[t] = int(lv), kx, ky
-        cnt[t] = max(n, 1)  # none inside the disc: one sample at the nearest point inside
+        lv, kx, ky, n, _ = texel_grid(src, dst, m, t0 + t, rim_min, kmax, nmax, slack, nlev)
+        lev[t], nx[t], ny[t], cnt[t] = lv, kx, ky, n
+
+
+@nb.njit(cache=True, inline="always")
+def texel_grid(src, dst, m, g, rim_min, kmax, nmax, slack, nlev):
+    """Level, sample grid ``kx x ky`` and number of valid samples of output
+    texel ``g`` (of positive solid angle), and its footprint's edge vectors
+    and centre ``(a0, b0, a1, b1, px, py)`` (:func:`footprint_axes`).
+
+    Level ``ℓ`` is the finest at which ``kmax`` samples span the thinnest
+    width and ``nmax`` the whole footprint; the grid then spaces its samples
+    at most one level-``ℓ`` texel apart along each output axis (less
+    ``slack``: a tap's tent spans two texels).
+    """
+    dk, db, drx, dry, _, dh, dw = dst
+    has_rim = dk == SPHERE or dk == ANGULAR or dk == PARABOLOID
+    face, y, x = g // (dh * dw), (g // dw) % dh, g % dw
+    axes = footprint_axes(src, dst, m, face, float(x), float(y))
+    len_x, len_y, minor = footprint_extent(src, axes[0], axes[1], axes[2], axes[3])
+    lv = max(math.log2(minor / kmax), 0.5 * math.log2(len_x * len_y / nmax))
+    lv = min(max(math.ceil(lv - 1e-9), 0.0), nlev - 1.0)
+    scale = 2.0**lv
+    kx = int(min(max(math.ceil(len_x / scale - slack), 1.0), nmax))
+    ky = int(min(max(math.ceil(len_y / scale - slack), 1.0), nmax))
+    if not direction_at(dk, db, drx, dry, dh, dw, face, float(x), float(y))[3]:
+        kx, ky = max(kx, rim_min), max(ky, rim_min)  # the rim crosses it
+    if not has_rim:
+        n = kx * ky
+    else:
+        n = 0
+        for j in range(ky):
+            for i in range(kx):
+                sx = x - 0.5 + (i + 0.5) / kx
+                sy = y - 0.5 + (j + 0.5) / ky
+                n += direction_at(dk, db, drx, dry, dh, dw, face, sx, sy)[3]
+    return int(lv), kx, ky, max(n, 1), axes  # none inside the disc: one sample nearest inside
 
 
 @nb.njit(cache=True)

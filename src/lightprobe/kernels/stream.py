@@ -13,18 +13,132 @@ seam sources' values), so reading it gives ``(W L)_t`` without expanding.
 
 from __future__ import annotations
 
+import math
+
 import numba as nb
 import numpy as np
 
-from .plan import direction_at, inside_uv, level_texel, rotate, to_index, to_uv_coord
-from .projections import from_uv, to_uv
+from typing import NamedTuple
+
+from .plan import direction_at, inside_uv, level_texel, rotate, texel_grid, to_index, to_uv_coord
+from .projections import LATLONG, from_uv, to_uv
+
+
+class Rips(NamedTuple):
+    """Lat-long levels halved in columns only (a rip-map's ``(ℓ + a, ℓ)`` levels,
+    *Williams 1983, "Pyramidal Parametrics"* and its rip-maps), kept for the rows
+    near the poles where footprints are long and thin, and which output texels
+    read them.
+
+    ``tab[ℓ, a] = (offset, nb, hl, wr)``: level ``ℓ`` of the isotropic pyramid
+    (``hl`` rows) with its columns halved ``a`` times (``wr`` columns), rows
+    ``0:nb`` and ``hl - nb:hl`` stored from ``values[offset]`` on, row by row
+    (all ``hl`` rows when ``nb = hl``); ``offset < 0`` where not built.
+    ``a, kx, ky`` per output texel of a tile: its column halvings (0: the
+    isotropic taps) and its grid there.
+    """
+
+    values: np.ndarray  # (R, C) float32
+    tab: np.ndarray  # (L, A, 4) int64
+    a: np.ndarray  # (n,) uint8
+    kx: np.ndarray  # (n,) int32
+    ky: np.ndarray  # (n,) int32
 
 #: Chunks :func:`stream_texels` deals its blocks of texels to, and texels a block.
 CHUNKS, BLOCK = 64, 512
 
 
+#: A footprint more than this many times wider (in source columns) than tall
+#: (in rows) reads a level with its columns halved (:class:`Rips`).
+ASPECT = 4.0
+
+
+@nb.njit(cache=True, nogil=True, _nrt=False)
+def stream_counts(lo, hi, src, dst, m, t0, dst_area, grid_args, lev, nx, ny, cnt, rips):
+    """:func:`~lightprobe.kernels.plan.sample_counts` of output texels ``t0 + lo:t0 +
+    hi`` (``grid_args = (rim_min, kmax, nmax, slack, nlev)``), and for each the
+    column halvings ``a`` and grid of :class:`Rips` it reads instead.
+
+    A texel whose footprint, with edge vectors ``(a0, b0), (a1, b1)`` in
+    source texels (columns, rows), spans ``e_x = |a0| + |a1|`` columns and
+    ``e_y = |b0| + |b1|`` rows at level ``ℓ`` (the plan's) reads level ``(ℓ +
+    a, ℓ)`` with ``a = ⌈log2(e_x / (ASPECT e_y))⌉`` (so ``e_x / 2^a ≤ ASPECT
+    e_y``), fewer where the rows it reads (its centre row ± ``e_y / 2`` and a
+    bilinear tap's reach) are not all kept.  Its grid spaces samples at most
+    one texel of that level apart along both source axes: ``kx = ⌈max(|a0| /
+    2^(ℓ + a), |b0| / 2^ℓ) - slack⌉`` and ``ky`` likewise, so a footprint ``w x
+    h`` texels takes about ``ASPECT h²`` samples, not ``w h``.
+    """
+    rim_min, kmax, nmax, slack, nlev = grid_args
+    use = src[0] == LATLONG and rips.tab.shape[0] > 0
+    for t in range(lo, hi):
+        cnt[t] = 0
+        rips.a[t] = 0
+        if dst_area[t] <= 0.0:
+            continue
+        lv, kx, ky, n, axes = texel_grid(src, dst, m, t0 + t, rim_min, kmax, nmax, slack, nlev)
+        lev[t], nx[t], ny[t], cnt[t] = lv, kx, ky, n
+        if use:
+            _rip_grid(rips, t, lv, axes, slack, nmax)
+
+
+@nb.njit(cache=True, inline="always")
+def _rip_grid(rips, t, lv, axes, slack, nmax):
+    """:func:`stream_counts`'s halvings and grid of texel ``t`` at level ``lv``."""
+    a0, b0, a1, b1, _, py = axes
+    ex, ey = abs(a0) + abs(a1), max(abs(b0) + abs(b1), 1e-6)
+    if ex <= ASPECT * ey:
+        return
+    a = min(int(math.ceil(math.log2(ex / (ASPECT * ey)) - 1e-9)), rips.tab.shape[1] - 1)
+    sy = 1.0 / (1 << lv)
+    gy = (py + 0.5) * sy - 0.5
+    reach = 0.5 * ey * sy + 2.0  # half the footprint, the tap's second row, one spare
+    r_lo, r_hi = int(math.floor(gy - reach)), int(math.ceil(gy + reach))
+    while a > 0:
+        off, nb, hl = rips.tab[lv, a, 0], rips.tab[lv, a, 1], rips.tab[lv, a, 2]
+        if off >= 0:
+            if nb >= hl:
+                break
+            if r_hi < nb and -1 - r_lo < nb:
+                break
+            if r_lo >= hl - nb and 2 * hl - 1 - r_hi >= hl - nb:
+                break
+        a -= 1
+    if a == 0:
+        return
+    sx = sy / (1 << a)
+    rips.a[t] = a
+    rips.kx[t] = int(min(max(math.ceil(max(abs(a0) * sx, abs(b0) * sy) - slack), 1.0), nmax))
+    rips.ky[t] = int(min(max(math.ceil(max(abs(a1) * sx, abs(b1) * sy) - slack), 1.0), nmax))
+
+
+@nb.njit(cache=True, nogil=True, _nrt=False)
+def rip_halve(lo, hi, prev, prev_tab, rips, tab):
+    """Stored rows ``lo:hi`` of a :class:`Rips` level ``tab = (offset, nb, hl, wr)``
+    into ``rips``: each texel the mean of the two texels of ``prev`` below it
+    (the level with one halving fewer, ``prev_tab = (offset, nb, hl, pitch)``
+    of row 0 in ``prev``).  A lat-long's texels in a row share one solid
+    angle, so the mean is the solid-angle box of the pyramid."""
+    off, nb, hl, wr = tab
+    c_n = rips.shape[1]
+    for s in range(lo, hi):
+        r = s if s < nb else s + hl - 2 * nb
+        p = _row_start(prev_tab, r)
+        d = off + s * wr
+        for x in range(wr):
+            for c in range(c_n):
+                rips[d + x, c] = 0.5 * (prev[p + 2 * x, c] + prev[p + 2 * x + 1, c])
+
+
+@nb.njit(cache=True, inline="always")
+def _row_start(tab, r):
+    """Flat start of level row ``r`` of ``tab = (offset, nb, hl, pitch)``."""
+    off, nb, hl, pitch = tab
+    return off + (r if r < nb else r - hl + 2 * nb) * pitch
+
+
 @nb.njit(cache=True, nogil=True)
-def stream_texels(lo, hi, taps, pyramid, t0, lev, nx, ny, cnt, out, hit):
+def stream_texels(lo, hi, taps, pyramid, t0, lev, nx, ny, cnt, out, hit, rips):
     """The blocks of chunks ``lo:hi`` of :data:`CHUNKS` of a tile's output texels
     (from its first, ``t0``) into ``out (n, C)`` float32, from the padded
     pyramid, and in ``hit`` whether any of a texel's taps reads a marked
@@ -47,10 +161,21 @@ def stream_texels(lo, hi, taps, pyramid, t0, lev, nx, ny, cnt, out, hit):
     its disc tapped once at the nearest point inside), computed and used in
     one loop rather than stored in arrays.
 
+    A texel with ``rips.a > 0`` reads :class:`Rips` instead, on its grid
+    there (:func:`stream_counts`): the mean of bilinear taps of level ``(ℓ +
+    a, ℓ)``, each texel of which is the solid-angle mean of the ``2^a``
+    level-``ℓ`` texels beside each other in its row.  It is still a mean
+    of samples of the pyramid's box-filtered radiance over the footprint, with
+    the box ``2^a`` times wider along the source's rows (that is, along the
+    footprint's long side), so the count of samples is bounded by the
+    footprint's height instead of its area; such a texel reads a bright
+    texel (``hit``) where its taps' blocks at level ``ℓ + a`` of the mark
+    pyramid hold a mark, a superset of what its plan row reads.
+
     ``taps`` is ``(src, dst, m, lw, lh, offsets)`` (grids, output-to-source
     rotation, level tables); ``pyramid`` is ``(values (P, C) float32, weight
     (P,) float32, all_valid, mark (P,) uint8 or empty)``; ``lev, nx, ny,
-    cnt`` index the tile's texels.
+    cnt`` index the tile's texels, and so do ``rips.a, kx, ky``.
     """
     values, weight, all_valid, mark = pyramid
     acc = np.empty(values.shape[1])
@@ -58,6 +183,9 @@ def stream_texels(lo, hi, taps, pyramid, t0, lev, nx, ny, cnt, out, hit):
     for chunk in range(lo, hi):
         for blk in range(chunk, n_blocks, CHUNKS):
             for t in range(blk * BLOCK, min(cnt.size, (blk + 1) * BLOCK)):
+                if rips.a.size and rips.a[t] > 0:
+                    _rip_texel(t, taps, rips, mark, t0, lev, out, hit, acc)
+                    continue
                 _texel(
                     t, taps, values, weight, all_valid, mark, t0, lev, nx, ny, cnt, out, hit, acc
                 )
@@ -98,6 +226,70 @@ def _texel(t, taps, values, weight, all_valid, mark, t0, lev, nx, ny, cnt, out, 
                 acc[c] /= n_ok
     for c in range(acc.size):
         out[t, c] = acc[c]
+
+
+@nb.njit(cache=True, inline="always")
+def _rip_texel(t, taps, rips, mark, t0, lev, out, hit, acc):
+    """Output texel ``t`` of :func:`stream_texels` from :class:`Rips` level
+    ``(lev[t] + a, lev[t])`` on its ``kx x ky`` grid (a cube or lat-long
+    output: every sample is inside)."""
+    src, dst, m, lw, lh, offsets = taps
+    sk, sb, srx, sry, _, sh, sw = src
+    dk, db, drx, dry, _, dh, dw = dst
+    g = t0 + t
+    face, y, x = g // (dh * dw), (g // dw) % dh, g % dw
+    kx, ky, ly, a = rips.kx[t], rips.ky[t], lev[t], rips.a[t]
+    lx = ly + a
+    tab = (rips.tab[ly, a, 0], rips.tab[ly, a, 1], rips.tab[ly, a, 2], rips.tab[ly, a, 3])
+    mlev = (lx, lw[lx], lh[lx], offsets[lx])
+    for c in range(acc.size):
+        acc[c] = 0.0
+    h = False
+    for j in range(ky):
+        sy = y - 0.5 + (j + 0.5) / ky
+        for i in range(kx):
+            sx = x - 0.5 + (i + 0.5) / kx
+            ox, oy, oz, _ = direction_at(dk, db, drx, dry, dh, dw, face, sx, sy)
+            qx, qy, qz = rotate(m, ox, oy, oz)
+            _, u, v = to_uv(sk, sb, qx, qy, qz)
+            px, py = to_index(u, sw, srx), to_index(v, sh, sry)
+            _rip_tap(acc, rips.values, tab, px, py, lx, ly)
+            if mark.size and not h:
+                b, s, _, _ = level_texel(0, px, py, mlev[0], mlev[1], mlev[2], mlev[3])
+                h = mark[b] != 0 or mark[b + 1] != 0 or mark[b + s] != 0 or mark[b + s + 1] != 0
+    hit[t] = h
+    inv = 1.0 / (kx * ky)
+    for c in range(acc.size):
+        out[t, c] = acc[c] * inv
+
+
+@nb.njit(cache=True, inline="always")
+def _rip_tap(acc, values, tab, px, py, lx, ly):
+    """Add to ``acc`` the bilinear tap of :class:`Rips` level ``tab`` (``(lx, ly)``)
+    at level-0 texel coordinates ``(px, py)``: columns wrap round, and a row
+    past a pole is the row beside it half a turn round (as the pyramid's pads
+    are filled)."""
+    off, nb, hl, wr = tab
+    gx = (px + 0.5) / (1 << lx) - 0.5
+    gy = (py + 0.5) / (1 << ly) - 0.5
+    ix, iy = math.floor(gx), math.floor(gy)
+    fx, fy = gx - ix, gy - iy
+    ix, iy = int(ix), int(iy)
+    for dy in range(2):
+        wy = fy if dy else 1.0 - fy
+        if wy <= 0.0:
+            continue
+        r, shift = iy + dy, 0
+        if r < 0:
+            r, shift = -1 - r, wr // 2
+        elif r >= hl:
+            r, shift = 2 * hl - 1 - r, wr // 2
+        if nb < hl and nb <= r < hl - nb:  # not kept (stream_counts keeps clear): nearest kept
+            r = nb - 1 if r < hl // 2 else hl - nb
+        p = off + (r if r < nb else r - hl + 2 * nb) * wr
+        x0, x1 = (ix + shift) % wr, (ix + 1 + shift) % wr
+        for c in range(acc.size):
+            acc[c] += wy * ((1.0 - fx) * values[p + x0, c] + fx * values[p + x1, c])
 
 
 @nb.njit(cache=True, inline="always")
