@@ -16,7 +16,7 @@ import math
 import numba as nb
 import numpy as np
 
-from .projections import ANGULAR, PARABOLOID, SPHERE, from_uv, to_uv
+from .projections import ANGULAR, LATLONG, PARABOLOID, SPHERE, from_uv, to_uv
 from .resample import FRAC_ONE, PLAIN, corner_weights
 
 
@@ -115,14 +115,18 @@ def _edge(kind, basis, rx, ry, h, w, face, x, y, ox, oy):
 
 
 @nb.njit(cache=True)
-def footprint_axes(src, dst, m, face, x, y):
+def footprint_axes(src, dst, m, face, x, y, closed=False):
     """The edge vectors of output texel ``(face, x, y)`` in the source's pixel
     axes: ``(a0, b0)`` for the output's x edge and ``(a1, b1)`` for its y edge,
     in level-0 source texels along the source's x and y, and the source
     texel coordinates ``(px, py)`` of its centre.
 
     The texel's edge vectors ``t`` (in the source frame) are written in the
-    source's pixel axes ``e = ∂d/∂x, ∂d/∂y`` by least squares.
+    source's pixel axes ``e = ∂d/∂x, ∂d/∂y`` by least squares.  With
+    ``closed`` and a lat-long source, ``e`` comes from the centre's direction
+    in closed form (:func:`_latlong_edges`): the same vectors to rounding,
+    without four evaluations of the map's trigonometry; the plan keeps the
+    evaluations (``closed=False``), so that its grids stay what they were.
     """
     sk, sb, srx, sry, _, sh, sw = src
     dk, db, drx, dry, _, dh, dw = dst
@@ -134,8 +138,12 @@ def footprint_axes(src, dst, m, face, x, y):
     qx, qy, qz = rotate(m, cx, cy, cz)
     sf, su, sv = to_uv(sk, sb, qx, qy, qz)
     px, py = to_index(su, sw, srx), to_index(sv, sh, sry)
-    ex, ey, ez = _edge(sk, sb, srx, sry, sh, sw, sf, px, py, 0.5, 0.0)
-    fx, fy, fz = _edge(sk, sb, srx, sry, sh, sw, sf, px, py, 0.0, 0.5)
+    st = math.sqrt(qx * qx + qz * qz)
+    if closed and sk == LATLONG and st > 1e-9:
+        ex, ey, ez, fx, fy, fz = _latlong_edges(srx, sry, sh, sw, qx, qy, qz, st)
+    else:
+        ex, ey, ez = _edge(sk, sb, srx, sry, sh, sw, sf, px, py, 0.5, 0.0)
+        fx, fy, fz = _edge(sk, sb, srx, sry, sh, sw, sf, px, py, 0.0, 0.5)
     g11 = ex * ex + ey * ey + ez * ez
     g22 = fx * fx + fy * fy + fz * fz
     g12 = ex * fx + ey * fy + ez * fz
@@ -145,6 +153,25 @@ def footprint_axes(src, dst, m, face, x, y):
     p, q = ex * tyx + ey * tyy + ez * tyz, fx * tyx + fy * tyy + fz * tyz
     a1, b1 = (g22 * p - g12 * q) / det, (g11 * q - g12 * p) / det
     return a0, b0, a1, b1, px, py
+
+
+@nb.njit(cache=True, inline="always")
+def _latlong_edges(rx, ry, h, w, qx, qy, qz, st):
+    """``d(x + ½, y) - d(x - ½, y)`` and ``d(x, y + ½) - d(x, y - ½)`` of a lat-long
+    at the texel of unit direction ``q`` (``st = sin θ = |(qx, qz)| > 0``).
+
+    With ``d = (sin θ sin φ, cos θ, -sin θ cos φ)`` and half a texel
+    ``δφ = π Δu``, ``δθ = π Δv / 2`` (``Δu, Δv`` a texel's step in ``u, v``):
+    ``d(φ + δφ) - d(φ - δφ) = 2 sin δφ sin θ (cos φ, 0, sin φ) = 2 sin δφ (-qz,
+    0, qx)`` and ``d(θ + δθ) - d(θ - δθ) = 2 sin δθ (cos θ sin φ, -sin θ, -cos θ
+    cos φ) = 2 sin δθ (qy qx / st, -st, qy qz / st)``.
+    """
+    du = 1.0 / max(w - 1, 1) if rx == 1 else 1.0 / w
+    dv = 1.0 / max(h - 1, 1) if ry == 1 else 1.0 / h
+    a = 2.0 * math.sin(math.pi * du)
+    b = 2.0 * math.sin(0.5 * math.pi * dv)
+    k = b * qy / st
+    return -a * qz, 0.0, a * qx, k * qx, -b * st, k * qz
 
 
 @nb.njit(cache=True, inline="always")
@@ -185,7 +212,7 @@ def sample_counts(
 
 
 @nb.njit(cache=True, inline="always")
-def texel_grid(src, dst, m, g, rim_min, kmax, nmax, slack, nlev):
+def texel_grid(src, dst, m, g, rim_min, kmax, nmax, slack, nlev, closed=False):
     """Level, sample grid ``kx x ky`` and number of valid samples of output
     texel ``g`` (of positive solid angle), and its footprint's edge vectors
     and centre ``(a0, b0, a1, b1, px, py)`` (:func:`footprint_axes`).
@@ -193,12 +220,13 @@ def texel_grid(src, dst, m, g, rim_min, kmax, nmax, slack, nlev):
     Level ``ℓ`` is the finest at which ``kmax`` samples span the thinnest
     width and ``nmax`` the whole footprint; the grid then spaces its samples
     at most one level-``ℓ`` texel apart along each output axis (less
-    ``slack``: a tap's tent spans two texels).
+    ``slack``: a tap's tent spans two texels).  ``closed``: see
+    :func:`footprint_axes`.
     """
     dk, db, drx, dry, _, dh, dw = dst
     has_rim = dk == SPHERE or dk == ANGULAR or dk == PARABOLOID
     face, y, x = g // (dh * dw), (g // dw) % dh, g % dw
-    axes = footprint_axes(src, dst, m, face, float(x), float(y))
+    axes = footprint_axes(src, dst, m, face, float(x), float(y), closed)
     len_x, len_y, minor = footprint_extent(src, axes[0], axes[1], axes[2], axes[3])
     lv = max(math.log2(minor / kmax), 0.5 * math.log2(len_x * len_y / nmax))
     lv = min(max(math.ceil(lv - 1e-9), 0.0), nlev - 1.0)

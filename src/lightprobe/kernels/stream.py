@@ -67,7 +67,9 @@ def stream_counts(lo, hi, src, dst, m, t0, dst_area, grid_args, lev, nx, ny, cnt
     bilinear tap's reach) are not all kept.  Its grid spaces samples at most
     one texel of that level apart along both source axes: ``kx = ⌈max(|a0| /
     2^(ℓ + a), |b0| / 2^ℓ) - slack⌉`` and ``ky`` likewise, so a footprint ``w x
-    h`` texels takes about ``ASPECT h²`` samples, not ``w h``.
+    h`` texels takes about ``ASPECT h²`` samples, not ``w h``.  Where the
+    halvings are used, the footprint's source axes are in closed form
+    (:func:`~lightprobe.kernels.plan.footprint_axes`).
     """
     rim_min, kmax, nmax, slack, nlev = grid_args
     use = src[0] == LATLONG and rips.tab.shape[0] > 0
@@ -76,7 +78,8 @@ def stream_counts(lo, hi, src, dst, m, t0, dst_area, grid_args, lev, nx, ny, cnt
         rips.a[t] = 0
         if dst_area[t] <= 0.0:
             continue
-        lv, kx, ky, n, axes = texel_grid(src, dst, m, t0 + t, rim_min, kmax, nmax, slack, nlev)
+        g = t0 + t
+        lv, kx, ky, n, axes = texel_grid(src, dst, m, g, rim_min, kmax, nmax, slack, nlev, use)
         lev[t], nx[t], ny[t], cnt[t] = lv, kx, ky, n
         if use:
             _rip_grid(rips, t, lv, axes, slack, nmax)
