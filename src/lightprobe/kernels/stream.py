@@ -53,6 +53,53 @@ CHUNKS, BLOCK = 64, 512
 ASPECT = 4.0
 
 
+#: ``atan(t) / t`` on ``0 <= t <= tan(π/8)`` as a polynomial in ``t²``
+#: (least squares on Chebyshev nodes reweighted toward minimax, fitted
+#: 2026-12-20): ``|t p(t²) - atan t| < 1.5e-13`` there.
+_ATAN = (0.999999999994175, -0.3333333316750309, 0.19999986209098528, -0.14285197536917024,
+         0.11100774872666011, -0.08972158146244259, 0.06895176958984738, -0.03642991735576831)  # fmt: skip
+_TAN_PI_8 = 0.41421356237309503
+
+
+@nb.njit(cache=True, inline="always")
+def fast_atan2(y, x):
+    """``atan2(y, x)`` to within 2e-13 rad, without libm: the quotient of the
+    smaller by the larger of ``|x|, |y|`` in ``[0, 1]``, above ``tan(π/8)``
+    moved to ``(t - 1) / (t + 1)`` (``atan t = π/4 + atan((t - 1) / (t + 1))``),
+    then :data:`_ATAN` and the octant's symmetries."""
+    ax, ay = abs(x), abs(y)
+    swap = ay > ax
+    num, den = (ax, ay) if swap else (ay, ax)
+    if den == 0.0:  # both zero: libm's signed-zero conventions
+        return math.atan2(y, x)
+    t = num / den
+    big = t > _TAN_PI_8
+    if big:
+        t = (t - 1.0) / (t + 1.0)
+    s = t * t
+    c = _ATAN
+    p = c[7]
+    for k in range(6, -1, -1):
+        p = p * s + c[k]
+    r = t * p + (0.25 * math.pi if big else 0.0)
+    if swap:
+        r = 0.5 * math.pi - r
+    if x < 0.0:
+        r = math.pi - r
+    return -r if y < 0.0 else r
+
+
+@nb.njit(cache=True, inline="always")
+def latlong_uv(x, y, z):
+    """:func:`~lightprobe.kernels.projections.to_uv` of a lat-long, ``(u, v)``, with
+    :func:`fast_atan2` for both angles (``θ = atan2(|(x, z)|, y)``, the same as
+    ``acos y`` for a unit direction): within 5e-14 of ``u`` and ``v`` (4e6 random
+    directions and the poles, 2026-12-20)."""
+    u = fast_atan2(x, -z) / (2.0 * math.pi) + 0.5
+    v = fast_atan2(math.sqrt(x * x + z * z), y) / math.pi
+    return u, v
+
+
 @nb.njit(cache=True, nogil=True, _nrt=False)
 def stream_counts(lo, hi, src, dst, m, t0, dst_area, grid_args, lev, nx, ny, cnt, rips):
     """:func:`~lightprobe.kernels.plan.sample_counts` of output texels ``t0 + lo:t0 +
@@ -190,15 +237,17 @@ def stream_texels(lo, hi, taps, pyramid, t0, lev, nx, ny, cnt, out, hit, rips):
                     _rip_texel(t, taps, rips, mark, t0, lev, out, hit, acc)
                     continue
                 _texel(
-                    t, taps, values, weight, all_valid, mark, t0, lev, nx, ny, cnt, out, hit, acc
+                    t, taps, values, weight, all_valid, mark, t0, lev, nx, ny, cnt, out, hit, acc,
+                    rips,
                 )
 
 
 @nb.njit(cache=True, inline="always")
-def _texel(t, taps, values, weight, all_valid, mark, t0, lev, nx, ny, cnt, out, hit, acc):
+def _texel(t, taps, values, weight, all_valid, mark, t0, lev, nx, ny, cnt, out, hit, acc, rips):
     """Output texel ``t`` of :func:`stream_texels`."""
     src, dst, m, lw, lh, offsets = taps
     dk, db, drx, dry, _, dh, dw = dst
+    fast = rips.tab.shape[0] > 0  # column-halved levels: a lat-long source, fast trigonometry
     hit[t] = 0
     for c in range(acc.size):
         acc[c] = 0.0
@@ -216,13 +265,13 @@ def _texel(t, taps, values, weight, all_valid, mark, t0, lev, nx, ny, cnt, out, 
                 if not ok:
                     continue
                 k += 1
-                ok, hi_ = _tap(acc, src, m, level, ox, oy, oz, values, weight, all_valid, mark)
+                ok, hi_ = _tap(acc, src, m, level, ox, oy, oz, values, weight, all_valid, mark, fast)
                 n_ok += ok
                 h |= hi_
         if k == 0:
             u, v = inside_uv(dk, to_uv_coord(float(x), dw, drx), to_uv_coord(float(y), dh, dry))
             ox, oy, oz, _ = from_uv(dk, db, face, u, v)
-            n_ok, h = _tap(acc, src, m, level, ox, oy, oz, values, weight, all_valid, mark)
+            n_ok, h = _tap(acc, src, m, level, ox, oy, oz, values, weight, all_valid, mark, fast)
         hit[t] = h
         if n_ok > 1:
             for c in range(acc.size):
@@ -254,7 +303,7 @@ def _rip_texel(t, taps, rips, mark, t0, lev, out, hit, acc):
             sx = x - 0.5 + (i + 0.5) / kx
             ox, oy, oz, _ = direction_at(dk, db, drx, dry, dh, dw, face, sx, sy)
             qx, qy, qz = rotate(m, ox, oy, oz)
-            _, u, v = to_uv(sk, sb, qx, qy, qz)
+            u, v = latlong_uv(qx, qy, qz)
             px, py = to_index(u, sw, srx), to_index(v, sh, sry)
             _rip_tap(acc, rips.values, tab, px, py, lx, ly)
             if mark.size and not h:
@@ -296,15 +345,20 @@ def _rip_tap(acc, values, tab, px, py, lx, ly):
 
 
 @nb.njit(cache=True, inline="always")
-def _tap(acc, src, m, level, ox, oy, oz, values, weight, all_valid, mark):
+def _tap(acc, src, m, level, ox, oy, oz, values, weight, all_valid, mark, fast):
     """Add to ``acc`` the validity-weighted bilinear mean at output direction
     ``(ox, oy, oz)`` (rotated by ``m`` into the source) of pyramid level
     ``level = (lv, width, height, offset)``: ``(1, marked)`` where the block's
-    weight is positive, else nothing and ``(0, False)``."""
+    weight is positive, else nothing and ``(0, False)``.  ``fast``: a lat-long
+    source, mapped by :func:`latlong_uv`."""
     sk, sb, srx, sry, _, sh, sw = src
     lv, lwl, lhl, off = level
     qx, qy, qz = rotate(m, ox, oy, oz)
-    f, u, v = to_uv(sk, sb, qx, qy, qz)
+    if fast:
+        u, v = latlong_uv(qx, qy, qz)
+        f = 0
+    else:
+        f, u, v = to_uv(sk, sb, qx, qy, qz)
     px, py = to_index(u, sw, srx), to_index(v, sh, sry)
     b, s, gx, gy = level_texel(f, px, py, lv, lwl, lhl, off)
     gx, gy = np.float64(np.float32(gx)), np.float64(np.float32(gy))  # as texel_taps stores them
