@@ -74,7 +74,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from . import plancache, progress
+from . import plancache, progress, streamgrids
 from .errors import LightprobeError
 from .kernels import plan as kp
 from .kernels import resample as kr
@@ -922,12 +922,26 @@ def stream(
     out = np.empty((n_tex, c_n), np.float32)
     e_w = np.zeros(c_n)
     reads = []  # per tile: the first texel and the grids of the span reading bright texels
+    kept, damaged, fresh, entry = None, None, None, None
+    if rip.tab.shape[0] and n_tex >= plancache.MIN_TEXELS and plancache.cache_dir() is not None:
+        entry = streamgrids.name(src, src_shape, dst, dst_shape, _key(b.m), b.kmax, _NMAX, _SLACK,
+                                 ks.ASPECT, RIP_BAND)  # fmt: skip
+        # the grids of a conversion as big as a plan worth keeping, kept between calls
+        kept, damaged = streamgrids.load(entry, n_tex, b.nlev, rip.tab.shape[1])
+        fresh = streamgrids.Grids(n_tex) if kept is None else None
     for t0 in range(0, n_tex, per):
         t1 = min(n_tex, t0 + per)
         area = span_areas(dst_rows, dst_shape[2], t0, t1)
         part = out[t0:t1]
         with progress.span(t0 / n_tex, t1 / n_tex):
-            lev, nx, ny, cnt, grids = _stream_counts(b, t0, area, rip)
+            if kept is not None:
+                lev, nx, ny, cnt, grids = _kept_counts(kept, t0, t1, rip)
+            else:
+                lev, nx, ny, cnt, grids = _stream_counts(b, t0, area, rip)
+            if fresh is not None:
+                on = grids.a > 0
+                fresh.put(t0, lev, np.where(on, grids.kx * grids.ky, cnt), grids.a,
+                          np.where(on, grids.kx, nx), np.where(on, grids.ky, ny))  # fmt: skip
             pyr.build(int((lev + grids.a)[cnt > 0].max(initial=0)))
             rip.build(pyr.values, lev, grids.a)
             hit = np.zeros(t1 - t0, np.uint8)
@@ -938,9 +952,15 @@ def stream(
             read = np.flatnonzero(hit)
             if read.size:
                 a, z = int(read[0]), int(read[-1]) + 1
-                keep = np.where(hit[a:z] > 0, cnt[a:z], 0)
-                reads.append((t0 + a, (lev[a:z].copy(), nx[a:z].copy(), ny[a:z].copy(), keep)))
+                span = (lev[a:z].copy(), nx[a:z].copy(), ny[a:z].copy(), cnt[a:z])
+                if kept is not None or np.any(grids.a[a:z]):  # the plan's grids there
+                    span = _sample_counts(b, t0 + a, area[a:z])
+                keep = np.where(hit[a:z] > 0, span[3], 0)
+                reads.append((t0 + a, (*span[:3], keep)))
             progress.report(1.0)
+    if fresh is not None:
+        streamgrids.store(entry, fresh, damaged)
+        del fresh
     del pyr, rip  # the pyramid's values, before the seam redirect takes their place
     hits = []
     if reads:  # the rows of the texels that read a bright texel, as the plan builds them
@@ -971,6 +991,19 @@ def _stream_counts(b: _Builder, t0: int, dst_area: np.ndarray, rip: "_Rips"):
     threads(ks.stream_counts, n, b.src, b.dst, b.m, t0, dst_area, args, lev, nx, ny, cnt, grids,
             grain=64)  # fmt: skip
     return lev, nx, ny, cnt, grids
+
+
+def _kept_counts(kept: dict, t0: int, t1: int, rip: "_Rips"):
+    """:func:`_stream_counts` of texels ``t0 : t1`` from grids kept between calls
+    (:mod:`lightprobe.streamgrids`); ``nx, ny`` are 1 where a texel reads
+    column-halved levels (its plan grid is not kept)."""
+    lev, cnt, a, kx, ky = streamgrids.decode(kept, t0, t1)
+    grids = rip.grids(t1 - t0)
+    on = a > 0
+    grids.a[:] = a
+    grids.kx[on], grids.ky[on] = kx[on], ky[on]
+    nx, ny = np.where(on, 1, kx).astype(np.int32), np.where(on, 1, ky).astype(np.int32)
+    return lev.astype(np.int32), nx, ny, cnt.astype(np.int32), grids
 
 
 class _Rips:

@@ -1,0 +1,114 @@
+"""The sample grids of a streamed conversion, kept between calls in the plan cache.
+
+A streamed conversion (:func:`lightprobe.resample.stream`) keeps no operator,
+but the first pass over its output texels, their footprints, levels and grids
+(:func:`lightprobe.kernels.stream.stream_counts`), depends only on the two
+projections, their sizes and the rotation, and costs about a third of the
+conversion.  So it is stored, two bytes an output texel, as the plan cache
+stores plans (:mod:`lightprobe.plancache`: one entry, written atomically,
+each array's CRC-32 checked when read), and a repeated conversion reads it
+instead of computing it.
+
+A texel's code is ``lev | a << 3 | (kx - 1) << 7 | (ky - 1) << 11``: its
+pyramid level (< 8), column halvings (< 16) and the grid it samples (at most
+16 x 16, the grid at level ``(lev + a, lev)`` where ``a > 0``).  Texels
+outside that, or with no samples, are :data:`ESCAPE` and listed apart with
+their five numbers.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import plancache
+
+#: The code of a texel listed apart.
+ESCAPE = np.uint16(0xFFFF)
+_ARRAYS = ("code", "xt", "xg")
+
+
+class Grids:
+    """Codes of a conversion's output texels being computed, a tile at a time."""
+
+    def __init__(self, n: int):
+        self.code = np.empty(n, np.uint16)
+        self.xt, self.xg = [], []
+
+    def put(self, t0: int, lev, cnt, a, kx, ky) -> None:
+        """Texels ``t0 : t0 + lev.size``: their level, samples, halvings and grid."""
+        lev, a, kx, ky = (np.asarray(v, np.int64) for v in (lev, a, kx, ky))
+        ok = (lev < 8) & (a < 16) & (kx >= 1) & (kx <= 16) & (ky >= 1) & (ky <= 16)
+        ok &= (cnt == kx * ky) & (cnt > 0)
+        code = lev | a << 3 | (kx - 1) << 7 | (ky - 1) << 11
+        self.code[t0 : t0 + lev.size] = np.where(ok, code, ESCAPE)
+        bad = np.flatnonzero(~ok)
+        if bad.size:
+            self.xt.append(t0 + bad)
+            self.xg.append(np.stack([lev[bad], cnt[bad], a[bad], kx[bad], ky[bad]], axis=1))
+
+    def arrays(self) -> dict:
+        xt = np.concatenate(self.xt) if self.xt else np.zeros(0, np.int64)
+        xg = np.concatenate(self.xg) if self.xg else np.zeros((0, 5), np.int64)
+        return {"code": self.code, "xt": xt.astype(np.int64), "xg": xg.astype(np.int32)}
+
+
+def name(*parts) -> str:
+    """The cache entry of a conversion's grids: everything they depend on."""
+    return plancache.key("stream grids", *parts)
+
+
+def load(entry: str, n: int, nlev: int, halvings: int):
+    """The grids of entry ``entry`` for ``n`` output texels (or None) and what is
+    wrong with the entry (a :class:`plancache.Damaged`, or None): none when
+    there is no entry, or it is damaged or does not fit this conversion
+    (``n`` codes, levels below ``nlev``, halvings below ``halvings``); pass
+    what is wrong on to :func:`store`, which then replaces it."""
+    try:
+        got = plancache.load(entry, _ARRAYS)
+    except plancache.Damaged as e:
+        return None, e
+    if got is None:
+        return None, None
+    code, xt, xg = got["code"], got["xt"], got["xg"]
+    ok = code.dtype == np.uint16 and code.shape == (n,)
+    ok = ok and xt.dtype == np.int64 and xt.ndim == 1 and xg.dtype == np.int32
+    ok = ok and xg.shape == (xt.size, 5)
+    top = max(halvings, 1)
+    if ok and xt.size:
+        ok = bool(np.all(np.diff(xt) > 0) and xt[0] >= 0 and xt[-1] < n)
+        ok = ok and bool(np.all(code[xt] == ESCAPE)) and np.count_nonzero(code == ESCAPE) == xt.size
+        lev, cnt, a, kx, ky = xg.T
+        ok = ok and bool(np.all((lev >= 0) & (lev < nlev) & (a >= 0) & (a < top)))
+        ok = ok and bool(np.all((kx >= 1) & (ky >= 1) & (cnt >= 0)))
+    elif ok:
+        ok = not np.any(code == ESCAPE)
+    if ok:
+        c = code[code != ESCAPE].astype(np.int64)
+        ok = bool(np.all((c & 7) < nlev) and np.all(((c >> 3) & 15) < top))
+    if not ok:
+        where = plancache.cache_dir() / entry
+        return None, plancache.Damaged(f"{where} does not hold this conversion's sample grids")
+    return {"code": code, "xt": xt, "xg": xg}, None
+
+
+def decode(got: dict, t0: int, t1: int):
+    """``(lev, cnt, a, kx, ky)`` of texels ``t0 : t1`` of :func:`load`'s grids."""
+    c = got["code"][t0:t1].astype(np.int32)
+    lev, a = c & 7, (c >> 3) & 15
+    kx, ky = ((c >> 7) & 15) + 1, ((c >> 11) & 15) + 1
+    cnt = kx * ky
+    xt = got["xt"]
+    lo, hi = np.searchsorted(xt, [t0, t1])
+    if hi > lo:
+        i = xt[lo:hi] - t0
+        g = got["xg"][lo:hi]
+        lev[i], cnt[i], a[i], kx[i], ky[i] = g.T
+    return lev, cnt, a, kx, ky
+
+
+def store(entry: str, grids: Grids, damaged: plancache.Damaged | None = None) -> None:
+    """Keep ``grids`` as entry ``entry`` when they fit the cache's budget
+    (replacing the entry :func:`load` found ``damaged``)."""
+    arrays = grids.arrays()
+    if sum(v.nbytes for v in arrays.values()) < plancache.cache_max():
+        plancache.store(entry, arrays, {}, damaged)
