@@ -4,10 +4,11 @@ rows built) against the one-shot plan, at sizes small enough to force many tiles
 Truth: the plan's operator rows before they are packed (float32 weights over
 level-0 source texels, applied here in float64): the streamed result with the
 plan's taps everywhere (``method="stream-plan"``) is that operator applied, to
-1e-6.  (The column-halved levels a lat-long's thin footprints read by default
-are tested against a brute-force area integral in test_stream_rips.py.)  With the energy step, the packed plan's result
-(16-bit weights: a few 1e-5 of the map's range apart) and ∫ L dω summed here
-in float64 from the projections' solid angles.
+1e-6 (the column-halved levels a lat-long's thin footprints read by default
+are tested against a brute-force area integral in test_stream_rips.py).  With
+the energy step, the packed plan's result (16-bit weights: a few 1e-5 of the
+map's range apart) and ∫ L dω summed here in float64 from the projections'
+solid angles.
 """
 
 from __future__ import annotations

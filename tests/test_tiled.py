@@ -89,6 +89,7 @@ def test_signed_data_is_left_unscaled():
 
 
 def test_a_plan_over_the_cache_budget_is_streamed_and_never_stored(monkeypatch, tmp_path):
+    """Streamed, no plan is stored: only the sample grids (lightprobe.streamgrids)."""
     monkeypatch.setenv("LIGHTPROBE_CACHE", str(tmp_path))
     sp, dp = get_projection("latlong"), get_projection("cube")
     src_shape, shape = (1, 128, 256), dp.shape(64)  # 24576 output texels: stored when whole
@@ -97,11 +98,19 @@ def test_a_plan_over_the_cache_budget_is_streamed_and_never_stored(monkeypatch, 
     monkeypatch.setattr(rs, "plan", None)  # a whole plan would fail
     x = sunny(src_shape, seed=4)
     out = rs.resample(x, sp, dp, shape)
-    assert not any(tmp_path.iterdir())
+    assert {p.name for e in tmp_path.iterdir() for p in e.iterdir()} == {
+        "code.npy",
+        "xt.npy",
+        "xg.npy",
+        "meta.json",
+    }
     monkeypatch.undo()
     monkeypatch.setenv("LIGHTPROBE_CACHE", str(tmp_path))
-    whole = rs.resample(x, sp, dp, shape)  # 16-bit weights: 2e-5 of a row's largest apart
-    np.testing.assert_allclose(out, whole, rtol=1e-4, atol=3e-5 * float(np.abs(whole).max()))
+    whole = rs.resample(x, sp, dp, shape)
+    # the poles' thin footprints read column-halved levels (test_stream_rips.py):
+    # near a sun there a few texels move energy by a few %, the total is the same
+    np.testing.assert_allclose(energy(out, dp), energy(whole, dp), rtol=2e-6)
+    assert np.abs(out - whole).mean() < 1e-3 * np.abs(whole).mean()
     assert any(tmp_path.iterdir())  # under the budget: the whole plan, cached
 
 

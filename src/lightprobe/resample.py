@@ -947,6 +947,7 @@ def stream(
             hit = np.zeros(t1 - t0, np.uint8)
             threads(ks.stream_texels, ks.CHUNKS, taps, pyr.args(), t0, lev, nx, ny, cnt, part, hit,
                     grids, grain=1)  # fmt: skip
+            _plan_taps_where_bright(b, t0, area, taps, pyr, hit, grids, part)
             if energy:
                 e_w += area @ part.astype(np.float64)
             read = np.flatnonzero(hit)
@@ -979,7 +980,7 @@ def stream(
     return out
 
 
-def _stream_counts(b: _Builder, t0: int, dst_area: np.ndarray, rip: "_Rips"):
+def _stream_counts(b: _Builder, t0: int, dst_area: np.ndarray, rip: _Rips):
     """:func:`_sample_counts` of output texels ``t0 : t0 + dst_area.size`` and
     their column halvings and grids (:func:`kernels.stream.stream_counts`):
     ``(lev, nx, ny, cnt, kernels.stream.Rips)``."""
@@ -993,7 +994,30 @@ def _stream_counts(b: _Builder, t0: int, dst_area: np.ndarray, rip: "_Rips"):
     return lev, nx, ny, cnt, grids
 
 
-def _kept_counts(kept: dict, t0: int, t1: int, rip: "_Rips"):
+def _plan_taps_where_bright(b, t0, area, taps, pyr, hit, grids, part):
+    """Texels of a tile that read column-halved levels and may read a bright
+    texel (``hit``) evaluated again with the plan's taps, in place in ``part``.
+
+    The energy step delivers a bright texel's energy through the column sums
+    ``c_j`` of the plan's rows of the texels that read it; with every such
+    texel on the plan's taps, those are the streamed operator's own, so
+    ∫ L dω stays exact and the sun where the plan puts it.
+    """
+    redo = np.flatnonzero(hit & (grids.a > 0))
+    if not redo.size:
+        return
+    a, z = int(redo[0]), int(redo[-1]) + 1
+    lev, nx, ny, cnt = _sample_counts(b, t0 + a, area[a:z])
+    halve = np.where(hit[a:z] > 0, 0, grids.a[a:z]).astype(np.uint8)
+    sub = ks.Rips(grids.values, grids.tab, halve, grids.kx[a:z].copy(), grids.ky[a:z].copy())
+    again = np.zeros(z - a, np.uint8)
+    threads(ks.stream_texels, ks.CHUNKS, taps, pyr.args(), t0 + a, lev, nx, ny, cnt, part[a:z],
+            again, sub, grain=1)  # fmt: skip
+    hit[a:z] = again
+    grids.a[a:z] = halve
+
+
+def _kept_counts(kept: dict, t0: int, t1: int, rip: _Rips):
     """:func:`_stream_counts` of texels ``t0 : t1`` from grids kept between calls
     (:mod:`lightprobe.streamgrids`); ``nx, ny`` are 1 where a texel reads
     column-halved levels (its plan grid is not kept)."""

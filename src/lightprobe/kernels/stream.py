@@ -14,11 +14,10 @@ seam sources' values), so reading it gives ``(W L)_t`` without expanding.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
-
-from typing import NamedTuple
 
 from .plan import direction_at, inside_uv, level_texel, rotate, texel_grid, to_index, to_uv_coord
 from .projections import LATLONG, from_uv, to_uv
@@ -44,6 +43,7 @@ class Rips(NamedTuple):
     kx: np.ndarray  # (n,) int32
     ky: np.ndarray  # (n,) int32
 
+
 #: Chunks :func:`stream_texels` deals its blocks of texels to, and texels a block.
 CHUNKS, BLOCK = 64, 512
 
@@ -56,8 +56,10 @@ ASPECT = 4.0
 #: ``atan(t) / t`` on ``0 <= t <= tan(π/8)`` as a polynomial in ``t²``
 #: (least squares on Chebyshev nodes reweighted toward minimax, fitted
 #: 2026-12-20): ``|t p(t²) - atan t| < 1.5e-13`` there.
-_ATAN = (0.999999999994175, -0.3333333316750309, 0.19999986209098528, -0.14285197536917024,
-         0.11100774872666011, -0.08972158146244259, 0.06895176958984738, -0.03642991735576831)  # fmt: skip
+_ATAN = (
+    0.999999999994175, -0.3333333316750309, 0.19999986209098528, -0.14285197536917024,
+    0.11100774872666011, -0.08972158146244259, 0.06895176958984738, -0.03642991735576831,
+)  # fmt: skip
 _TAN_PI_8 = 0.41421356237309503
 
 
@@ -86,7 +88,7 @@ def fast_atan2(y, x):
         r = 0.5 * math.pi - r
     if x < 0.0:
         r = math.pi - r
-    return -r if y < 0.0 else r
+    return math.copysign(r, y)
 
 
 @nb.njit(cache=True, inline="always")
@@ -237,7 +239,20 @@ def stream_texels(lo, hi, taps, pyramid, t0, lev, nx, ny, cnt, out, hit, rips):
                     _rip_texel(t, taps, rips, mark, t0, lev, out, hit, acc)
                     continue
                 _texel(
-                    t, taps, values, weight, all_valid, mark, t0, lev, nx, ny, cnt, out, hit, acc,
+                    t,
+                    taps,
+                    values,
+                    weight,
+                    all_valid,
+                    mark,
+                    t0,
+                    lev,
+                    nx,
+                    ny,
+                    cnt,
+                    out,
+                    hit,
+                    acc,
                     rips,
                 )
 
@@ -265,7 +280,9 @@ def _texel(t, taps, values, weight, all_valid, mark, t0, lev, nx, ny, cnt, out, 
                 if not ok:
                     continue
                 k += 1
-                ok, hi_ = _tap(acc, src, m, level, ox, oy, oz, values, weight, all_valid, mark, fast)
+                ok, hi_ = _tap(
+                    acc, src, m, level, ox, oy, oz, values, weight, all_valid, mark, fast
+                )
                 n_ok += ok
                 h |= hi_
         if k == 0:
