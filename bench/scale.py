@@ -14,8 +14,9 @@ round so that a burst of load hits both alike):
 
 * whole process: ``python -m lightprobe convert IN OUT --to cube --size N``
   with a fresh plan cache ("first") and again with the cache it left
-  ("again"); py360convert's OpenCV path as a script that reads the same file
-  with the same reader, runs ``e2c`` and writes a half EXR.  Wall time and
+  ("again": the plan, or for a streamed conversion its sample grids);
+  py360convert's OpenCV path as a script that reads the same file with the
+  same reader, runs ``e2c`` and writes a half EXR.  Wall time and
   peak RSS from ``/usr/bin/time`` (or ``resource`` where that is missing).
 * in process: one process per tool that reads the input, then times the
   first conversion and ``--repeats`` more (their median), reporting its own
@@ -182,8 +183,8 @@ def run_case(name: str, rounds: int, repeats: int) -> dict:
             lp = [sys.executable, "-m", "lightprobe", "convert", str(src), str(out)]
             lp += ["--to", "cube", "--size", str(size)]
             cells.setdefault("lp first", []).append(said("lp first", timed(lp, e)))
-            if not tiled:  # a streamed conversion keeps nothing: again is first
-                cells.setdefault("lp again", []).append(said("lp again", timed(lp, e)))
+            # again: the plan (or, streamed, the sample grids) from the cache the first left
+            cells.setdefault("lp again", []).append(said("lp again", timed(lp, e)))
             p3 = [sys.executable, "-c", P360_SCRIPT, str(src), str(out), str(size)]
             cells.setdefault("p360", []).append(said("p360", timed(p3, e)))
             e["LIGHTPROBE_CACHE"] = str(Path(tmp) / f"inproc{r}")
@@ -196,7 +197,6 @@ def run_case(name: str, rounds: int, repeats: int) -> dict:
     med = statistics.median
     whole = [k for k in cells if not k.endswith(" in")]
     res = {k: (med(w for w, _ in cells[k]), max(m for _, m in cells[k])) for k in whole}
-    res.setdefault("lp again", res["lp first"])  # streamed: nothing is kept between processes
     res["tiled"] = tiled
     for k in ("lp in", "p360 in"):
         v = cells[k]
@@ -219,7 +219,7 @@ def table(name: str, r: dict) -> str:
         "|---|---:|---:|---:|",
     ]
     p_wall, p_rss = r["p360"]
-    again = "whole process, again" + (" (streamed: = first, not rerun)" if r["tiled"] else "")
+    again = "whole process, again" + (" (streamed: grids cached)" if r["tiled"] else "")
     for key, label in (("lp first", "whole process, first"), ("lp again", again)):
         w, m = r[key]
         lines.append(

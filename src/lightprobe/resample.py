@@ -477,12 +477,15 @@ def conversion_bytes(src_shape: tuple[int, int, int], dst_shape: tuple[int, int,
     (:func:`is_tiled`), the source's padded pyramid over 4/3 of its texels:
     RGB values (12 bytes), solid angles and validity (8), marks and the seam
     redirect (5), 34 bytes a source texel with the float64 solid angles of
-    its level 1 while they are made, and the tile (:data:`STREAM_TILE`
-    texels of ``_STREAM_TEXEL`` bytes).
+    its level 1 while they are made; a lat-long's column-halved levels
+    (:class:`_Rips`: 0.27 of level 0's texels, 0.07 of level 1's, RGB: 4
+    bytes a source texel); the tile (:data:`STREAM_TILE` texels of
+    ``_STREAM_TEXEL`` bytes) and its kept grids (2 bytes an output texel).
     """
     if not is_tiled(src_shape, dst_shape):
         return plan_build_bytes(src_shape, dst_shape)
-    return 36 * int(np.prod(src_shape)) + STREAM_TILE * _STREAM_TEXEL
+    t = int(np.prod(dst_shape))
+    return 40 * int(np.prod(src_shape)) + 2 * t + STREAM_TILE * _STREAM_TEXEL
 
 
 def _compact(ptr, idx, w, pitch):

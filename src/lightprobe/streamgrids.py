@@ -18,9 +18,16 @@ their five numbers.
 
 from __future__ import annotations
 
+import hashlib
+from pathlib import Path
+
 import numpy as np
 
 from . import plancache
+
+#: Digest of the kernels that compute the grids beyond those the plan cache's
+#: own code digest covers (:func:`plancache.key`): changed, old grids are not read.
+_CODE = hashlib.sha1((Path(__file__).parent / "kernels" / "stream.py").read_bytes()).hexdigest()
 
 #: The code of a texel listed apart.
 ESCAPE = np.uint16(0xFFFF)
@@ -54,7 +61,7 @@ class Grids:
 
 def name(*parts) -> str:
     """The cache entry of a conversion's grids: everything they depend on."""
-    return plancache.key("stream grids", *parts)
+    return plancache.key("stream grids", _CODE, *parts)
 
 
 def load(entry: str, n: int, nlev: int, halvings: int):
