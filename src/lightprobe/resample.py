@@ -478,7 +478,7 @@ def conversion_bytes(src_shape: tuple[int, int, int], dst_shape: tuple[int, int,
     RGB values (12 bytes), solid angles and validity (8), marks and the seam
     redirect (5), 34 bytes a source texel with the float64 solid angles of
     its level 1 while they are made; a lat-long's column-halved levels
-    (:class:`_Rips`: 0.27 of level 0's texels, 0.07 of level 1's, RGB: 4
+    (:class:`_Rips`: 0.19 of level 0's texels at most, RGB: under 4
     bytes a source texel); the tile (:data:`STREAM_TILE` texels of
     ``_STREAM_TEXEL`` bytes) and its kept grids (2 bytes an output texel).
     """
@@ -861,9 +861,11 @@ _STREAM_TEXEL = 41
 _RIP_OUTPUTS = (CUBE, LATLONG)
 #: Rows of a lat-long level kept with columns halved ``a`` times: those within
 #: ``asin(RIP_BAND 2^(1 - a))`` of a pole (and 4 more), where footprints are
-#: ``2^a`` times wider than tall (a cube texel's is about ``1 / sin θ``
-#: times); beyond that a texel reads fewer halvings.
-RIP_BAND = 0.6
+#: more than ``ASPECT 2^(a - 1)`` times wider than tall (a cube texel's is
+#: about ``1 / sin θ`` times, ``ASPECT`` 4: ``sin θ < 2^(-1 - a)``, so the
+#: band has 1.6x to spare); beyond that a texel reads fewer halvings.  At
+#: 4k -> cube 1024, 0.19 of level 0's texels, and the same samples as at 0.6.
+RIP_BAND = 0.4
 
 
 def stream(
@@ -1049,7 +1051,7 @@ class _Rips:
                 row, wr, nb = [(-1, 0, 0, 0)], wl, hl
                 while wr % 2 == 0 and wr >= 8:
                     wr //= 2
-                    band = min(1.0, RIP_BAND * 2.0 ** (2 - len(row)))
+                    band = min(1.0, RIP_BAND * 2.0 ** (1 - len(row)))  # a = len(row)
                     nb = min(nb, int(np.ceil(hl * np.arcsin(band) / np.pi)) + 4)
                     nb = hl if 2 * nb >= hl else nb
                     row.append((total, nb, hl, wr))
