@@ -2,6 +2,7 @@
 """The biggest maps: 4k, 8k, 16k and 24k lat-longs to cube maps, beside py360convert.
 
     python bench/scale.py [--quick] [--sizes 4k,8k,16k,24k] [--rounds N] [--repeats N]
+    python bench/scale.py --operators [--sizes ...] [--repeats N]
 
 Inputs are lat-longs of width 4096, 8192, 16384 and 24576, generated once
 (a smooth sky gradient, a 5° checker and a sun disc clamped to the half
@@ -21,6 +22,12 @@ round so that a burst of load hits both alike):
 * in process: one process per tool that reads the input, then times the
   first conversion and ``--repeats`` more (their median), reporting its own
   peak RSS.
+
+``--operators`` times lightprobe alone in process, streamed (whatever the
+plan's size) with the plan's taps everywhere (``method="stream-plan"``) and
+as a big map is (``"stream"``: column-halved levels at the poles), one
+process each in the same run, wall and CPU seconds of the first call and
+the median of ``--repeats`` more (which read the kept sample grids).
 
 Cells are medians over the rounds; ratios are py360convert / lightprobe.
 Results go in bench/README.md, "Scale".
@@ -138,6 +145,61 @@ def worker(tool: str, src: str, size: int, repeats: int) -> None:
     print(json.dumps({"first": first, "again": again, "rss": rss}))
 
 
+def operators(src: str, size: int, repeats: int, method: str) -> None:
+    """In process, lightprobe only: ``resample`` with ``method`` (``stream`` or
+    ``stream-plan``, the plan's taps streamed), first and repeated calls' wall
+    and CPU seconds; JSON on stdout."""
+    import numpy as np
+
+    from lightprobe import resample as rs
+    from lightprobe.io.images import read_image
+    from lightprobe.projections import get_projection
+
+    x = read_image(src).pixels[None]
+    sp, dp = get_projection("latlong"), get_projection("cube")
+    small = np.ascontiguousarray(x[:, ::16, ::16])
+    rs.resample(small, sp, dp, dp.shape(size // 16), method=method)  # compiled or loaded
+    runs = []
+    for _ in range(1 + repeats):
+        t, c = time.perf_counter(), time.process_time()
+        out = rs.resample(x, sp, dp, dp.shape(size), method=method)
+        runs.append((time.perf_counter() - t, time.process_time() - c))
+        del out
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    print(json.dumps({"runs": runs, "rss": rss}))
+
+
+def operator_table(names: list[str], repeats: int) -> str:
+    """``--operators``: the streamed operator with and without column-halved
+    levels, one process each, alternating, in the same run."""
+    lines = [
+        "| case | method | first: s / CPU-s | repeated: s / CPU-s | peak GB |",
+        "|---|---|---|---|---|",
+    ]
+    for name in names:
+        width, size = CASES[name]
+        src = make_input(width)
+        with tempfile.TemporaryDirectory(prefix="lp-scale-") as tmp:
+            for method in ("stream-plan", "stream"):
+                e = env()
+                e["LIGHTPROBE_CACHE"] = str(Path(tmp) / method)
+                cmd = [sys.executable, __file__, "--operators-worker", str(src), str(size)]
+                done = subprocess.run([*cmd, str(repeats), method], env=e, capture_output=True,
+                                      text=True)  # fmt: skip
+                if done.returncode != 0:
+                    raise SystemExit(f"{method} failed:\n{done.stderr[-3000:]}")
+                r = said(method, json.loads(done.stdout.strip().splitlines()[-1]))
+                (fw, fc), again = r["runs"][0], r["runs"][1:]
+                rep = "not run"
+                if again:
+                    rw = statistics.median(w for w, _ in again)
+                    rc = statistics.median(c for _, c in again)
+                    rep = f"{rw:.1f} / {rc:.1f}"
+                lines.append(f"| {name} -> {size} | {method} | {fw:.1f} / {fc:.1f} | {rep} "
+                             f"| {r['rss'] / 1e9:.2f} |")  # fmt: skip
+    return "\n".join(lines)
+
+
 def said(label: str, value):
     """``value``, after telling stderr what was measured (a run cut short keeps it)."""
     print(f"  {label}: {value}", file=sys.stderr, flush=True)
@@ -243,11 +305,17 @@ def main() -> None:
     if len(sys.argv) > 1 and sys.argv[1] == "--worker":
         worker(sys.argv[2], sys.argv[3], int(sys.argv[4]), int(sys.argv[5]))
         return
+    if len(sys.argv) > 1 and sys.argv[1] == "--operators-worker":
+        operators(sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), sys.argv[5])
+        return
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="4k and 8k only")
     ap.add_argument("--sizes", help="comma list of 4k, 8k, 16k, 24k")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--repeats", type=int, default=3, help="repeated calls in process (0: none)")
+    ap.add_argument(
+        "--operators", action="store_true", help="in process: streamed with and without rips"
+    )
     a = ap.parse_args()
     names = a.sizes.split(",") if a.sizes else (["4k", "8k"] if a.quick else list(CASES)[1:])
     bad = [n for n in names if n not in CASES]
@@ -256,6 +324,9 @@ def main() -> None:
     sys.path.insert(0, str(ROOT / "src"))
     load = os.getloadavg()[0]
     print(f"# scale, {time.strftime('%Y-%m-%d %H:%M')}, load {load:.1f}, rounds {a.rounds}\n")
+    if a.operators:
+        print(operator_table(names, a.repeats), flush=True)
+        return
     for name in names:
         print(table(name, run_case(name, a.rounds, a.repeats)), flush=True)
         print()
