@@ -323,7 +323,8 @@ def main() -> None:
         raise SystemExit(f"--sizes: unknown {', '.join(bad)}; choose from {', '.join(CASES)}")
     sys.path.insert(0, str(ROOT / "src"))
     load = os.getloadavg()[0]
-    print(f"# scale, {time.strftime('%Y-%m-%d %H:%M')}, load {load:.1f}, rounds {a.rounds}\n")
+    rounds = "operators, one round" if a.operators else f"rounds {a.rounds}"
+    print(f"# scale, {time.strftime('%Y-%m-%d %H:%M')}, load {load:.1f}, {rounds}\n")
     if a.operators:
         print(operator_table(names, a.repeats), flush=True)
         return
