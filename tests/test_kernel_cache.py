@@ -12,6 +12,7 @@ import shutil
 from pathlib import Path
 
 import numba
+import pytest
 
 import lightprobe.kernels as kernels
 
@@ -87,3 +88,44 @@ def test_functions_outside_the_package_never_look_in_the_prebuilt_folder(tmp_pat
     spec.loader.exec_module(module)
     assert module.f._cache._prebuilt is None
     assert module.f(1) == 2
+
+
+def _lock_is_held(folder) -> bool:
+    """Whether another open file description holds the save lock of ``folder``."""
+    fcntl = pytest.importorskip("fcntl")
+    with open(Path(folder) / kernels.SAVE_LOCK, "a") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return True
+        fcntl.flock(f, fcntl.LOCK_UN)
+        return False
+
+
+def test_a_save_holds_the_cache_folder_lock(monkeypatch):
+    # numba's save reads the index, names the data file after its length and
+    # rewrites it, unlocked: two processes saving at once could index one
+    # signature's key with the other's machine code.  Ours saves under a lock.
+    cache = next(_cached_dispatchers())[0]._cache
+    seen = []
+    monkeypatch.setattr(
+        cache, "_save_overload", lambda sig, data: seen.append(_lock_is_held(cache._cache_path))
+    )
+    cache.save_overload(None, None)
+    assert seen == [True]
+    assert not _lock_is_held(cache._cache_path)  # released after the save
+
+
+def test_functions_outside_the_package_save_as_numba_does(tmp_path, monkeypatch):
+    source = tmp_path / "elsewhere3.py"
+    source.write_text("import numba\n\n@numba.njit(cache=True)\ndef f(x):\n    return x + 1\n")
+    spec = importlib.util.spec_from_file_location("elsewhere3", source)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    cache = module.f._cache
+    seen = []
+    monkeypatch.setattr(
+        cache, "_save_overload", lambda sig, data: seen.append(_lock_is_held(cache._cache_path))
+    )
+    cache.save_overload(None, None)
+    assert seen == [False]

@@ -13,6 +13,11 @@ from numba.core import caching, dispatcher, event
 
 from .. import notices
 
+try:
+    import fcntl
+except ImportError:  # Windows: numba's own unlocked saves
+    fcntl = None
+
 _HERE = Path(__file__).resolve().parent
 #: Modules outside the package whose values the kernels compile in as constants.
 COMPILED_IN = (_HERE.parent / "projections" / "kinds.py",)
@@ -77,6 +82,8 @@ if not any(c.__name__.startswith("Lightprobe") for c in caching.CacheImpl._locat
 #: ``python -m lightprobe.warmup``): numba cache files of this package's
 #: kernels, read only, tried before the locators above.
 PREBUILT = _HERE / "_prebuilt"
+#: The lock file that serialises saves into a cache folder (:class:`PrebuiltFirst`).
+SAVE_LOCK = ".lightprobe-save.lock"
 
 
 def prebuilt_wanted() -> bool:
@@ -97,6 +104,15 @@ class PrebuiltFirst(caching.FunctionCache):
     did not compile, an unreadable file) falls through to the usual
     locators, which load and save as before; nothing is ever written to
     :data:`PREBUILT` at run time.
+
+    Saves into the usual cache hold an exclusive lock on its folder
+    (:data:`SAVE_LOCK`).  numba saves a signature by reading the kernel's
+    index, naming the data file after the index's length and rewriting the
+    index, without a lock: two processes (batch workers, test workers)
+    saving two signatures of one kernel at once pick the same data file, and
+    the index can then name machine code compiled for the other signature.
+    Under the lock the second save reads the first one's index.  Loads need
+    none: numba writes each file under a temporary name and renames it.
     """
 
     def __init__(self, py_func):
@@ -118,6 +134,15 @@ class PrebuiltFirst(caching.FunctionCache):
             except Exception:  # a damaged or foreign file: the usual cache, or the JIT
                 pass
         return super()._load_overload(sig, target_context)
+
+    def save_overload(self, sig, data):
+        if fcntl is None or not isinstance(self._impl.locator, _LOCATORS):
+            return super().save_overload(sig, data)
+        with self._guard_against_spurious_io_errors():
+            self._impl.locator.ensure_cache_path()
+            with open(os.path.join(self._cache_path, SAVE_LOCK), "a") as lock:
+                fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+                self._save_overload(sig, data)
 
 
 _LOCATORS = tuple(
