@@ -79,17 +79,17 @@ def test_kill_9_leaves_an_old_or_a_new_set_and_no_temporaries(tmp_path, command)
     env = lp.EnvMap.from_function(lambda d: 1.2 + d, "latlong", 32)
     lp.save(env, tmp_path / "a.exr", dtype="float")
     lp.save(lp.EnvMap(env.faces * 2, env.projection), tmp_path / "b.exr", dtype="float")
-    # Warm start first (numba's cache), then one complete set of each input.
-    _run(tmp_path, command, "b.exr")
-    took = _run(tmp_path, command, "a.exr")
-    ref_a = _means(tmp_path, command)
+    # One complete set of each input; B's run first also warms numba's cache,
+    # so A's run, which replaces B's set, times a warm start.
     _run(tmp_path, command, "b.exr")
     ref_b = _means(tmp_path, command)
+    took = _run(tmp_path, command, "a.exr")
+    ref_a = _means(tmp_path, command)
     assert not np.allclose(ref_a, ref_b)
     rng = np.random.default_rng(14)
     killed = 0
     for k in range(KILLS):
-        proc = _start(tmp_path, command, "a.exr" if k % 2 == 0 else "b.exr")
+        proc = _start(tmp_path, command, "b.exr" if k % 2 == 0 else "a.exr")  # over A's set first
         time.sleep(rng.uniform(0.4, 1.0) * took)  # past the imports, mostly
         if proc.poll() is None:
             proc.kill()
