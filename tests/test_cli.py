@@ -554,7 +554,7 @@ def test_demo_writes_contact_sheet_and_every_projection(tmp_path):
         [sys.executable, "-m", "lightprobe.cli", "demo", "--out", str(out)],
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=600,  # a hang guard: cold kernel caches at a load of 8 took over 120 s
     )
     assert proc.returncode == 0, proc.stderr
     assert "Traceback" not in proc.stderr
@@ -856,7 +856,7 @@ def _lightprobe() -> list[str]:
 )
 def test_executable_exit_codes_and_no_traceback(bad_files, argv, code):
     proc = subprocess.run(
-        [*_lightprobe(), *argv], capture_output=True, text=True, timeout=120, cwd=bad_files
+        [*_lightprobe(), *argv], capture_output=True, text=True, timeout=600, cwd=bad_files
     )
     assert proc.returncode == code, proc.stderr
     assert "Traceback" not in proc.stderr + proc.stdout
@@ -887,7 +887,7 @@ def test_run_keeps_numba_from_scipy_blas_and_cffi(bad_files):
         [sys.executable, "-c", code, *argv],
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=600,
         cwd=bad_files,
     )
     assert proc.returncode == 0, proc.stderr
