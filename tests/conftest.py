@@ -3,8 +3,8 @@
 The suite runs in parallel worker processes (pytest-xdist, ``-n auto --dist
 loadfile`` in pyproject.toml: each test file stays in one worker, so its
 module fixtures are built once); ``python -m pytest -n 0`` runs it in one
-process.  The workers share the numba cache beside the sources, and their
-saves into it are serialised here (see ``_serialise_numba_cache_saves``).
+process.  The workers share the numba cache beside the sources; lightprobe's
+kernels save into it under a lock (``lightprobe.kernels.PrebuiltFirst``).
 """
 
 from __future__ import annotations
@@ -28,42 +28,8 @@ def pytest_xdist_auto_num_workers(config) -> int:
     env = os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS")
     if env:
         return int(env)
-    return max(1, min(len(os.sched_getaffinity(0)), MAX_AUTO_WORKERS))
-
-
-def _serialise_numba_cache_saves() -> None:
-    """Take an exclusive lock on the cache folder around numba's cache save.
-
-    numba saves a compiled signature by reading the function's index, picking
-    the first free data file name ``<function>.<n>.nbc``, and rewriting the
-    index, with no lock (numba issues #4807, #10128).  Two workers compiling
-    *different* signatures of one kernel at once both pick the same ``n``;
-    the index then names one signature and the data file holds the other's
-    machine code, which a later process loads for the wrong types.  Under the
-    lock the second save reads the first one's index and takes ``n + 1``.
-    Loads need no lock: numba writes every file to a temporary name and
-    renames it into place, and a load that finds an index entry before its
-    data file falls back to compiling.
-    """
-    import fcntl
-
-    from numba.core import caching
-
-    save = caching.IndexDataCacheFile.save
-    if getattr(save, "_lightprobe_locked", False):
-        return
-
-    def locked_save(self, key, data):
-        with open(os.path.join(self._cache_path, ".numba-save.lock"), "a") as lock:
-            fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
-            return save(self, key, data)
-
-    locked_save._lightprobe_locked = True
-    caching.IndexDataCacheFile.save = locked_save
-
-
-def pytest_configure(config) -> None:
-    _serialise_numba_cache_saves()
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return max(1, min(cores or 1, MAX_AUTO_WORKERS))
 
 
 @pytest.fixture
