@@ -3,6 +3,7 @@ library read back from it is what was written, bit for bit, with the header
 OpenImageIO writes, and a failed write leaves nothing behind."""
 
 import struct
+from pathlib import Path
 
 import numpy as np
 import OpenEXR
@@ -69,6 +70,37 @@ def test_the_header_is_the_one_openimageio_writes(tmp_path, envmap):
     assert "capDate" in OpenEXR.File(str(ours)).header()
     assert images.read_image(ours).attributes.get("envmap") == envmap
     assert np.array_equal(_oiio(ours)[0], _oiio(theirs)[0], equal_nan=True)
+
+
+def _raw_channels(path) -> list[str]:
+    """The channel names in the order the file's header lists them (no library:
+    OpenEXR's own readers sort them, so they cannot tell)."""
+    raw = Path(path).read_bytes()
+    at = 8
+    while raw[at] != 0:
+        name, kind, rest = raw[at:].split(b"\0", 2)
+        size = int.from_bytes(rest[:4], "little")
+        value = rest[4 : 4 + size]
+        at += len(name) + len(kind) + 2 + 4 + size
+        if name == b"channels":
+            names, i = [], 0
+            while value[i] != 0:  # each: name, NUL, then 16 bytes of type and sampling
+                end = value.index(b"\0", i)
+                names.append(value[i:end].decode())
+                i = end + 1 + 16
+            return names
+    raise AssertionError("no channel list")
+
+
+@pytest.mark.parametrize("channels", [1, 2, 3, 4])
+def test_the_channel_list_is_in_the_order_openimageio_writes(tmp_path, channels):
+    # The data is stored by sorted channel names; a list in another order reads
+    # back swapped in readers that take it as written (three.js's EXRLoader).
+    a = _pixels(8, 4, channels)
+    ours, theirs = tmp_path / "ours.exr", tmp_path / "theirs.exr"
+    images.write_image(ours, a)
+    images.write_image(theirs, a, attributes={"lightprobe:oiio": 1})  # OIIO
+    assert _raw_channels(ours) == _raw_channels(theirs) == sorted(_raw_channels(theirs))
 
 
 def test_blocks_that_do_not_shrink_are_stored_as_they_are(tmp_path):

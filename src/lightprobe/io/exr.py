@@ -64,7 +64,11 @@ def header(width: int, height: int, names: tuple, pixel: int, envmap: str | None
     """The header of a ZIP scanline file: OpenImageIO's attributes for such a
     file (its ``capDate`` the local time now; with ``envmap``, its
     ``textureformat`` too), in OpenEXR's order (by name)."""
-    chlist = b"".join(n.encode() + b"\0" + struct.pack("<iB3xii", pixel, 0, 1, 1) for n in names)
+    # The channel list is sorted by name, as the file's data is (:func:`words`):
+    # readers that take the list in file order (three.js's) depend on it.
+    chlist = b"".join(
+        n.encode() + b"\0" + struct.pack("<iB3xii", pixel, 0, 1, 1) for n in sorted(names)
+    )
     box = struct.pack("<4i", 0, 0, width - 1, height - 1)
     attrs = [
         ("capDate", "string", time.strftime("%Y:%m:%d %H:%M:%S").encode()),
