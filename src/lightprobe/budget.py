@@ -43,18 +43,23 @@ def prefilter_bytes(src_shape: tuple[int, int, int], size: int, channels: int = 
 
 
 def convert_bytes(
-    src_shape: tuple[int, int, int] | None, dst_shape: tuple[int, int, int], channels: int = 3
+    src_shape: tuple[int, int, int] | None,
+    dst_shape: tuple[int, int, int],
+    channels: int = 3,
+    plan: int | None = None,
 ) -> int:
     """Peak bytes of making a ``dst_shape`` map and writing it: three copies
     of its pixels, and the conversion's working memory from ``src_shape``
     (:func:`lightprobe.resample.conversion_bytes`: a whole plan's build, or
     the source's pyramid when the plan is too big to keep and the conversion
-    is streamed), or 24 bytes a texel for a map
-    generated (``src_shape`` None; generated a band at a time)."""
+    is streamed; ``plan`` where it is known instead, as for a cached plan
+    applied with numpy, :func:`lightprobe.sparse.apply_bytes`), or 24 bytes
+    a texel for a map generated (``src_shape`` None; generated a band at a
+    time)."""
     texels = dst_shape[0] * dst_shape[1] * dst_shape[2]
-    if src_shape is None:
+    if plan is None and src_shape is None:
         plan = 24 * texels
-    else:
+    elif plan is None:
         from .resample import conversion_bytes  # (numba: only when a conversion runs)
 
         plan = conversion_bytes(src_shape, dst_shape)

@@ -299,22 +299,20 @@ def _check_output_size(proj, size, channels, max_memory, src=None):
     """Refuse an output of ``proj`` at ``size`` that would not fit: the pixels
     (three copies on the way to the file) and, when converted from ``src``
     (an EnvMap), building the conversion's plan, cached or not."""
+    from .budget import convert_bytes
     from .io.images import check_memory
     from .sparse import KMAX, apply_bytes, lookup
 
     shape = proj.shape(size)
     # A plan numpy applies from the cache is not built: its product is counted
     # (and numba, which the build's estimate imports, is not imported).
-    m = None if src is None else src.frame.T @ np.eye(3)  # as EnvMap.to keys the plan
-    hit = None if src is None else lookup(src.projection, src.shape, proj, shape, m, KMAX)
-    if hit is not None:
-        texels = math.prod(shape)
-        need = apply_bytes(hit[1]["ent"][0], texels, math.prod(src.shape), channels)
-        need += 3 * texels * channels * 4  # the output's pixels on the way to the file
-    else:
-        from .budget import convert_bytes
-
-        need = convert_bytes(None if src is None else src.shape, shape, channels)
+    plan = None
+    if src is not None:
+        hit = lookup(src.projection, src.shape, proj, shape, src.plan_matrix(), KMAX)
+        if hit is not None:
+            ent = hit[1]["ent"][0]
+            plan = apply_bytes(ent, math.prod(shape), math.prod(src.shape), channels)
+    need = convert_bytes(None if src is None else src.shape, shape, channels, plan)
     check_memory(
         need,
         parse_bytes(max_memory),

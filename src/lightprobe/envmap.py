@@ -213,8 +213,7 @@ class EnvMap:
         size = self.default_size(proj) if size is None else size
         shape = proj.shape(size)
         out_frame = np.eye(3) if frame is None else np.asarray(frame, np.float64)
-        # output-stored direction -> ours -> source-stored direction
-        m = self.frame.T @ out_frame
+        m = self.plan_matrix(out_frame)
         if proj == self.projection and shape == self.shape and np.allclose(m, np.eye(3)):
             return EnvMap(self.faces, proj, out_frame)
         from . import sparse
@@ -227,6 +226,12 @@ class EnvMap:
 
             out = rs.resample(self.faces, self.projection, proj, shape, m, kmax, preserve_energy)
         return EnvMap(out, proj, out_frame)
+
+    def plan_matrix(self, frame: np.ndarray | None = None) -> np.ndarray:
+        """The matrix a conversion of this map into ``frame`` (ours by default)
+        maps its output's stored directions by: output-stored -> ours ->
+        this map's stored; what :meth:`to` keys its plan by."""
+        return self.frame.T @ (np.eye(3) if frame is None else np.asarray(frame, np.float64))
 
     def matched_size(self, projection: Projection) -> int:
         """The size of ``projection`` holding about as many texels as this map."""

@@ -200,6 +200,21 @@ def unit_directions(d, rows: bool = False) -> np.ndarray:
     return np.ascontiguousarray(d / norm)
 
 
+def turn_rows(d: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """``d @ m.T`` for rows ``d (N, 3)`` (each row turned by ``m (3, 3)``), as
+    three scaled columns added; ``d`` itself for the identity.
+
+    A matrix product with an inner size of 3 goes through BLAS, whose threads
+    make it much slower than this on a loaded machine.
+
+    >>> turn_rows(np.array([[1.0, 0.0, 0.0]]), rotation_matrix(yaw=90)).round(6)
+    array([[ 0.,  0., -1.]])
+    """
+    if np.array_equal(m, np.eye(3)):
+        return d
+    return d[:, :1] * m[:, 0] + d[:, 1:2] * m[:, 1] + d[:, 2:] * m[:, 2]
+
+
 def elevation_azimuth(d) -> tuple[float, float]:
     """Elevation and compass azimuth, degrees, of the unit direction ``d (3,)``.
 

@@ -246,9 +246,9 @@ def _plan(src, src_shape, dst, dst_shape, mkey, kmax) -> Plan:
     name = sparse.plan_name(src, src_shape, dst, dst_shape, mkey, kmax)
     damaged = None
     try:
-        p = sparse.cached_plan(src, src_shape, dst, dst_shape, mkey, kmax)
+        p = sparse.cached_plan(src, src_shape, dst, dst_shape, mkey, kmax)  # arrays checked
         if p is not None:
-            _check_plan(p, src_shape, dst_shape, str(plancache.cache_dir() / name))
+            _check_bounds(p, src_shape, str(plancache.cache_dir() / name))
             return p
     except plancache.Damaged as e:
         damaged = e
@@ -280,9 +280,13 @@ def _check_plan(p: Plan, src_shape, dst_shape, what: str) -> None:
         Naming ``what`` holds the plan and the first problem found.
     """
     sparse.check_arrays(p, src_shape, dst_shape, what)
+    _check_bounds(p, src_shape, what)
+
+
+def _check_bounds(p: Plan, src_shape, what: str) -> None:
+    """The index part of :func:`_check_plan`, for arrays already checked."""
     f, h, w = src_shape
-    n_src = f * h * w
-    bad = rows_out_of_bounds(p.ent, p.corner, p.tap, w, n_src)
+    bad = rows_out_of_bounds(p.ent, p.corner, p.tap, w, f * h * w)
     if bad:
         raise plancache.Damaged(f"{what}: {bad} rows index outside the source")
 
@@ -393,12 +397,11 @@ def plan_build_bytes(src_shape: tuple[int, int, int], dst_shape: tuple[int, int,
     """Peak memory of building the plan from ``src_shape`` to ``dst_shape``
     ``(F, H, W)``, an estimate from above (bytes).
 
-    ``180 T + 48 N + 24 max(T, N)`` for ``T`` output and ``N`` source texels.
-    The peaks measured on 2026-12-14 were 0.40-0.88 of it. They covered 12
-    conversions from lat-long and cube maps of 512-4096 to cube, lat-long,
-    sphere, angular, paraboloid and octahedral maps, from 8x minification
-    to 12x magnification. Cube outputs came near 0.5, disc and octahedral
-    ones near 0.9, since their texels' solid angles take more temporaries.
+    ``180 T + 48 N + 24 max(T, N)`` for ``T`` output and ``N`` source texels,
+    checked against measured peaks of conversions between every projection
+    (bench/README.md, "Estimates in the code"); disc and
+    octahedral outputs come nearest it, since their texels' solid angles
+    take more temporaries.
     """
     t, n = int(np.prod(dst_shape)), int(np.prod(src_shape))
     return 180 * t + 48 * n + 24 * max(t, n)
@@ -784,8 +787,8 @@ _RIP_OUTPUTS = (CUBE, LATLONG)
 #: ``asin(RIP_BAND 2^(1 - a))`` of a pole (and 4 more), where footprints are
 #: more than ``ASPECT 2^(a - 1)`` times wider than tall (a cube texel's is
 #: about ``1 / sin θ`` times, ``ASPECT`` 4: ``sin θ < 2^(-1 - a)``, so the
-#: band has 1.6x to spare); beyond that a texel reads fewer halvings.  At
-#: 4k -> cube 1024, 0.19 of level 0's texels, and the same samples as at 0.6.
+#: band has 1.6x to spare); beyond that a texel reads fewer halvings
+#: (bench/README.md, "Estimates in the code").
 RIP_BAND = 0.4
 
 

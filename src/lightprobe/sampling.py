@@ -48,7 +48,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import LightprobeError
-from .frames import unit_directions
+from .frames import turn_rows, unit_directions
 from .kernels import sampling as ks
 from .projections import Cube, LatLong, Projection
 from .stats import luminance
@@ -200,12 +200,12 @@ def sample(dist: Distribution, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
     uu, vv = _place(dist.projection, dist.shape, f, y, x, u[:, 1], u[:, 2])
     d, _ = dist.projection.from_uv(f, uu, vv)
     pdf = dist.probability.ravel()[texel] / dist.solid_angles.ravel()[texel]
-    return _turn(d, dist.frame), texel, pdf
+    return turn_rows(d, dist.frame), texel, pdf
 
 
 def texel_index(dist: Distribution, directions: np.ndarray) -> np.ndarray:
     """Flat index into ``(F, H, W)`` of the texel holding each unit direction ``(N, 3)``."""
-    d = _turn(unit_directions(directions, rows=True), dist.frame.T)  # ours -> stored
+    d = turn_rows(unit_directions(directions, rows=True), dist.frame.T)  # ours -> stored
     proj, shape = dist.projection, dist.shape
     f, u, v = proj.to_uv(d)
     x, y = proj.uv_to_pixel(u, v, shape)
@@ -400,15 +400,6 @@ def _bisect(g, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         lo = np.where(below, mid, lo)
         hi = np.where(below, hi, mid)
     return 0.5 * (lo + hi)
-
-
-def _turn(d: np.ndarray, m: np.ndarray) -> np.ndarray:
-    """``m @ d`` for rows ``d (N, 3)``: three multiply-adds per column, not a BLAS
-    call (BLAS is slow on an (N, 3) x (3, 3) product)."""
-    if np.array_equal(m, np.eye(3)):
-        return d
-    rows = [d[:, 0] * m[i, 0] + d[:, 1] * m[i, 1] + d[:, 2] * m[i, 2] for i in range(3)]
-    return np.stack(rows, 1)
 
 
 def table(dist: Distribution) -> tuple[np.ndarray, np.ndarray, dict]:

@@ -436,8 +436,8 @@ def apply(p: Plan, rows: Rows, flat: np.ndarray, width: int, preserve_energy: bo
 #: numpy's cost of a product, in the units of :func:`entries_of`, at which it
 #: equals numba's fixed cost in a process that has not imported numba yet
 #: (its import, its registries and the kernels' loads): above it the kernels
-#: win even with that paid (bench/README.md, "Whole process", the 2026-12-20
-#: section on warm conversions without numba).
+#: win even with that paid (bench/README.md, "Whole process": warm conversions
+#: without numba).
 NUMPY_ENTRIES = 16_000_000
 
 
@@ -468,21 +468,21 @@ def apply_bytes(n_ent: int, n_dst: int, n_src: int, channels: int = 3) -> int:
     return (48 + per) * n_ent + (80 + per) * n_dst + 4 * n_src
 
 
-def lookup(src, src_shape, dst, dst_shape, matrix, kmax) -> tuple[str, dict] | None:
-    """The cache name and array shapes (:func:`plancache.shapes`) of the plan of a
-    conversion when it is in the plan cache and numpy applies it faster than
-    the kernels (:func:`worth_it`), else None.  ``matrix`` maps output to
-    source directions (identity for None)."""
+def lookup(src, src_shape, dst, dst_shape, matrix, kmax) -> tuple[str, dict, bytes] | None:
+    """The cache name, array shapes (:func:`plancache.shapes`) and matrix key of
+    the plan of a conversion when it is in the plan cache and numpy applies it
+    faster than the kernels (:func:`worth_it`), else None.  ``matrix`` maps
+    output to source directions (identity for None)."""
     mkey = matrix_key(None if matrix is None else np.asarray(matrix, np.float64))
     name = plan_name(src, src_shape, dst, dst_shape, mkey, kmax)
     if _LAST and _LAST[0][0] == name:
-        return name, _LAST[0][3]
+        return name, _LAST[0][3], mkey
     shapes = plancache.shapes(name)
     if shapes is None or set(shapes) != set(PLAN_ARRAYS) or len(shapes["ent"]) != 1:
         return None
     if not worth_it(shapes["ent"][0], math.prod(dst_shape), math.prod(src_shape)):
         return None
-    return name, shapes
+    return name, shapes, mkey
 
 
 #: The last plan this process applied with numpy: (name, plan, rows, shapes).
@@ -508,18 +508,17 @@ def convert(
     :func:`lightprobe.resample.resample` would take now: one stored before
     ``$LIGHTPROBE_CACHE_MAX`` was lowered is applied, not streamed.
     """
-    data = np.ascontiguousarray(data, np.float32)
     src_shape = tuple(data.shape[:3])
     f, h, w = src_shape
     dst_shape = tuple(dst_shape)
     found = lookup(src, src_shape, dst, dst_shape, matrix, kmax)
     if found is None:
         return None
-    name, shapes = found
+    data = np.ascontiguousarray(data, np.float32)
+    name, shapes, mkey = found
     if _LAST and _LAST[0][0] == name:
         p, rows = _LAST[0][1:3]
     else:
-        mkey = matrix_key(None if matrix is None else np.asarray(matrix, np.float64))
         try:
             p = cached_plan(src, src_shape, dst, dst_shape, mkey, kmax)
             if p is None:

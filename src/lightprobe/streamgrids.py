@@ -3,11 +3,11 @@
 A streamed conversion (:func:`lightprobe.resample.stream`) keeps no operator,
 but the first pass over its output texels, their footprints, levels and grids
 (:func:`lightprobe.kernels.stream.stream_counts`), depends only on the two
-projections, their sizes and the rotation, and costs about a third of the
-conversion.  So it is stored, two bytes an output texel, as the plan cache
-stores plans (:mod:`lightprobe.plancache`: one entry, written atomically,
-each array's CRC-32 checked when read), and a repeated conversion reads it
-instead of computing it.
+projections, their sizes and the rotation, and is a large part of the
+conversion's cost (bench/README.md, "Scale").  So it is stored, two bytes
+an output texel, as the plan cache stores plans (:mod:`lightprobe.plancache`:
+one entry, written atomically, each array's CRC-32 checked when read), and a
+repeated conversion reads it instead of computing it.
 
 A texel's code is ``lev | a << 3 | (kx - 1) << 7 | (ky - 1) << 11``: its
 pyramid level (< 8), column halvings (< 16) and the grid it samples (at most
@@ -18,6 +18,7 @@ their five numbers.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 from pathlib import Path
 
@@ -25,9 +26,13 @@ import numpy as np
 
 from . import plancache
 
-#: Digest of the kernels that compute the grids beyond those the plan cache's
-#: own code digest covers (:func:`plancache.key`): changed, old grids are not read.
-_CODE = hashlib.sha1((Path(__file__).parent / "kernels" / "stream.py").read_bytes()).hexdigest()
+
+@functools.cache
+def _code() -> str:
+    """Digest of the kernels that compute the grids beyond those the plan cache's
+    own code digest covers (:func:`plancache.key`): changed, old grids are not read."""
+    return hashlib.sha1((Path(__file__).parent / "kernels" / "stream.py").read_bytes()).hexdigest()
+
 
 #: The code of a texel listed apart.
 ESCAPE = np.uint16(0xFFFF)
@@ -61,7 +66,7 @@ class Grids:
 
 def name(*parts) -> str:
     """The cache entry of a conversion's grids: everything they depend on."""
-    return plancache.key("stream grids", _CODE, *parts)
+    return plancache.key("stream grids", _code(), *parts)
 
 
 def load(entry: str, n: int, nlev: int, halvings: int):

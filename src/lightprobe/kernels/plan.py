@@ -176,7 +176,10 @@ def _latlong_edges(rx, ry, h, w, qx, qy, qz, st):
 
 @nb.njit(cache=True, inline="always")
 def footprint_extent(src, a0, b0, a1, b1):
-    """:func:`footprint`'s extents from :func:`footprint_axes`'s edge vectors."""
+    """Extent of a texel's footprint in source pixels along the output's x and y,
+    and its thinnest width (all in level-0 texels), from its edge vectors in
+    the source's pixel axes (:func:`footprint_axes`): what :func:`texel_grid`
+    sizes the grid by."""
     _, _, _, _, _, sh, sw = src
     cap = float(max(sh, sw))
     len_x = min(max(max(abs(a0), abs(b0)), 1e-6), cap)
@@ -184,16 +187,6 @@ def footprint_extent(src, a0, b0, a1, b1):
     longest = max(math.hypot(a0, b0), math.hypot(a1, b1), 1e-12)
     minor = min(max(abs(a0 * b1 - a1 * b0) / longest, 1e-6), cap)
     return len_x, len_y, minor
-
-
-@nb.njit(cache=True)
-def footprint(src, dst, m, face, x, y):
-    """Extent of output texel ``(face, x, y)`` in source pixels along the output's
-    x and y, and the thinnest width of its footprint (all in level-0 texels),
-    from its edge vectors in the source's pixel axes (:func:`footprint_axes`).
-    """
-    a0, b0, a1, b1, _, _ = footprint_axes(src, dst, m, face, x, y)
-    return footprint_extent(src, a0, b0, a1, b1)
 
 
 @nb.njit(cache=True, nogil=True, _nrt=False)

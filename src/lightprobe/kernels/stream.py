@@ -20,7 +20,7 @@ import numba as nb
 import numpy as np
 
 from .plan import direction_at, inside_uv, level_texel, rotate, texel_grid, to_index, to_uv_coord
-from .projections import LATLONG, from_uv, to_uv
+from .projections import from_uv, to_uv
 
 
 class Rips(NamedTuple):
@@ -54,8 +54,8 @@ ASPECT = 4.0
 
 
 #: ``atan(t) / t`` on ``0 <= t <= tan(π/8)`` as a polynomial in ``t²``
-#: (least squares on Chebyshev nodes reweighted toward minimax, fitted
-#: 2026-12-20): ``|t p(t²) - atan t| < 1.5e-13`` there.
+#: (least squares on Chebyshev nodes reweighted toward minimax):
+#: ``|t p(t²) - atan t| < 1.5e-13`` there.
 _ATAN = (
     0.999999999994175, -0.3333333316750309, 0.19999986209098528, -0.14285197536917024,
     0.11100774872666011, -0.08972158146244259, 0.06895176958984738, -0.03642991735576831,
@@ -95,8 +95,7 @@ def fast_atan2(y, x):
 def latlong_uv(x, y, z):
     """:func:`~lightprobe.kernels.projections.to_uv` of a lat-long, ``(u, v)``, with
     :func:`fast_atan2` for both angles (``θ = atan2(|(x, z)|, y)``, the same as
-    ``acos y`` for a unit direction): within 5e-14 of ``u`` and ``v`` (4e6 random
-    directions and the poles, 2026-12-20)."""
+    ``acos y`` for a unit direction): within 5e-14 of ``u`` and ``v``."""
     u = fast_atan2(x, -z) / (2.0 * math.pi) + 0.5
     v = fast_atan2(math.sqrt(x * x + z * z), y) / math.pi
     return u, v
@@ -121,7 +120,7 @@ def stream_counts(lo, hi, src, dst, m, t0, dst_area, grid_args, lev, nx, ny, cnt
     (:func:`~lightprobe.kernels.plan.footprint_axes`).
     """
     rim_min, kmax, nmax, slack, nlev = grid_args
-    use = src[0] == LATLONG and rips.tab.shape[0] > 0
+    use = rips.tab.shape[0] > 0  # column-halved levels: a lat-long source
     for t in range(lo, hi):
         cnt[t] = 0
         rips.a[t] = 0
@@ -355,7 +354,7 @@ def _rip_tap(acc, values, tab, px, py, lx, ly):
             r, shift = 2 * hl - 1 - r, wr // 2
         if nb < hl and nb <= r < hl - nb:  # not kept (stream_counts keeps clear): nearest kept
             r = nb - 1 if r < hl // 2 else hl - nb
-        p = off + (r if r < nb else r - hl + 2 * nb) * wr
+        p = _row_start(tab, r)
         x0, x1 = (ix + shift) % wr, (ix + 1 + shift) % wr
         for c in range(acc.size):
             acc[c] += wy * ((1.0 - fx) * values[p + x0, c] + fx * values[p + x1, c])

@@ -24,7 +24,7 @@ from ..kernels import lighting as kl
 from ..parallel import threads
 from ..projections import get_projection
 from .brdf_lut import hammersley
-from .source import cube_bins
+from .source import abs_sum, cube_bins
 
 #: The angles ``θ`` from ``n`` on which lobes are tabulated.
 THETA = np.linspace(0.0, np.pi, 1 << 14)
@@ -98,13 +98,13 @@ def source_bins(src: EnvMap, size: int | None = None) -> SourceBins:
     # positive, so a block's Σ w d (within one face) is never the zero vector.
     val, wd = cube_bins(src, n)
     live = src.solid_angles() > 0
-    chans = range(src.channels)
-    lo = np.array([src.faces[..., c][live].min() for c in chans], np.float64)
-    hi = np.array([src.faces[..., c][live].max() for c in chans], np.float64)
+    texels = src.faces[live]
+    lo, hi = texels.min(0).astype(np.float64), texels.max(0).astype(np.float64)
+    del texels
     out, energy = {}, {}
     while True:
         out[n] = (val, wd)
-        e = _abs_sum(val[..., :-1])
+        e = abs_sum(val[..., :-1])
         held = val[..., -1] > 0  # a texel finer than the input's may hold none
         floor = float(np.min(e[held] / val[..., -1][held])) if held.any() else 0.0
         energy[n] = (float(np.sum(e)), floor)
@@ -113,15 +113,6 @@ def source_bins(src: EnvMap, size: int | None = None) -> SourceBins:
         n //= 2
         val, wd = _halve(val), _halve(wd)
     return SourceBins(out, lo, hi, energy)
-
-
-def _abs_sum(a: np.ndarray) -> np.ndarray:
-    """``Σ_c |a[..., c]|``, channel by channel (a reduction over a short last
-    axis is several times slower)."""
-    out = np.abs(a[..., 0])
-    for c in range(1, a.shape[-1]):
-        out += np.abs(a[..., c])
-    return out
 
 
 def _halve(a: np.ndarray) -> np.ndarray:

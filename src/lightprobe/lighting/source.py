@@ -23,6 +23,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..envmap import EnvMap
+from ..frames import turn_rows
 from ..projections import get_projection
 
 #: Input values read per band (texels x channels): about 64 MB of float64 work.
@@ -110,13 +111,13 @@ def reduce_latlong(env: EnvMap, k: int) -> EnvMap:
     return dataclasses.replace(env, faces=shrink(env.faces, env.projection, k))
 
 
-def _turn(d: np.ndarray, frame: np.ndarray) -> np.ndarray:
-    """``d (N, 3) @ frame.T`` as three scaled columns added (a matrix product
-    with an inner size of 3 runs through BLAS's threads, tens of times slower
-    on a loaded machine); ``d`` itself for the identity."""
-    if np.array_equal(frame, np.eye(3)):
-        return d
-    return d[:, :1] * frame[:, 0] + d[:, 1:2] * frame[:, 1] + d[:, 2:] * frame[:, 2]
+def abs_sum(a: np.ndarray) -> np.ndarray:
+    """``Σ_c |a[..., c]|``, channel by channel (a reduction over a short last
+    axis is several times slower)."""
+    out = np.abs(a[..., 0])
+    for c in range(1, a.shape[-1]):
+        out += np.abs(a[..., c])
+    return out
 
 
 def cube_bins(env: EnvMap, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -148,12 +149,10 @@ def cube_bins(env: EnvMap, n: int) -> tuple[np.ndarray, np.ndarray]:
     keep = np.flatnonzero(area > 0)
     a = area[keep]
     lin = rad[keep].astype(np.float64)
-    mag = np.abs(lin[:, 0])
-    for c in range(1, c_n):
-        mag += np.abs(lin[:, c])
+    mag = abs_sum(lin)
     mean = float(mag @ a) / (4 * np.pi)
     w = (mag / (mean if mean > 0 else 1.0) + 1e-6) * a
-    d = _turn(env.projection.directions(env.shape)[0].reshape(-1, 3)[keep], env.frame)
+    d = turn_rows(env.projection.directions(env.shape)[0].reshape(-1, 3)[keep], env.frame)
     val, wd = np.zeros((c_n + 1, cells)), np.zeros((4, cells))
     for i in range(0, a.size, _BIN_TEXELS):
         part = slice(i, i + _BIN_TEXELS)
