@@ -30,13 +30,14 @@ import os
 import struct
 import time
 import zlib
+from dataclasses import dataclass
 
 import numpy as np
 
 #: Scanlines per block of ZIP compression (OpenEXR's ZIP_COMPRESSION).
 LINES = 16
 #: zlib level: the fastest, for files a little larger than OpenEXR's default
-#: level makes (bench/README.md, "Whole process": the own writer).
+#: level makes (bench/README.md, "Whole process", 2026-12-20, the own writer).
 LEVEL = 1
 _MAGIC, _VERSION = 20000630, 2
 _HALF, _FLOAT = 1, 2
@@ -46,6 +47,13 @@ _ENVMAP = {"latlong": 0, "cube": 1}
 TEXTUREFORMAT = {"latlong": "LatLong Environment", "cube": "CubeFace Environment"}
 #: Channel names by count, as :mod:`lightprobe.io.images` names them.
 NAMES = {1: ("Y",), 2: ("Y", "A"), 3: ("R", "G", "B"), 4: ("R", "G", "B", "A")}
+
+
+@dataclass(frozen=True)
+class Spec:
+    """What a file of :func:`write` holds besides its pixels."""
+
+    envmap: str | None = None  # OpenEXR's envmap attribute: 'latlong', 'cube' or None
 
 
 def _attribute(name: str, kind: str, value: bytes) -> bytes:

@@ -397,8 +397,8 @@ def write_image(
         data = np.ascontiguousarray(pixels, dtype=np.float32)
     if ext == ".exr" and not mips and set(attributes or {}) <= {"envmap"}:
         # A plain half or float EXR: our own writer, its blocks compressed in parallel.
-        envmap = _envmap(attributes or {}, name)
-        atomic_write(p, lambda tmp: exr.write(tmp, data, envmap), name)
+        own = exr.Spec(_envmap(attributes or {}, name))
+        atomic_write(p, lambda tmp: _write_file(tmp, [data], own, name), name)
         return
     spec = oiio.ImageSpec(w, h, c, _OIIO_TYPES[dtype])
     spec.channelnames = _CHANNEL_NAMES[c]
@@ -807,10 +807,15 @@ def write_text(path: str | os.PathLike, text: str) -> None:
     atomic_write(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
 
 
-def _write_file(tmp: Path, levels: list[np.ndarray], spec: oiio.ImageSpec, name: str) -> None:
-    """Write ``levels`` (one image, or a MIP chain) to ``tmp`` completely or raise."""
+def _write_file(tmp: Path, levels: list[np.ndarray], spec, name: str) -> None:
+    """Write ``levels`` (one image, or a MIP chain) to ``tmp`` completely or raise:
+    with OpenImageIO for an ``oiio.ImageSpec``, our own EXR writer for an
+    :class:`exr.Spec`."""
     if tmp.suffix.lower() == ".pfm":
         _write_pfm(tmp, levels[0])
+        return
+    if isinstance(spec, exr.Spec):
+        exr.write(tmp, levels[0], spec.envmap)
         return
     out = oiio.ImageOutput.create(str(tmp))
     if out is None:
