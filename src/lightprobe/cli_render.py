@@ -147,7 +147,7 @@ def _command() -> click.Command:
         from .render.materials import parse_color, parse_material
         from .render.mesh import BUILTINS, get_mesh
         from .render.normalmap import get_normal_map
-        from .render.renderer import Instance, Scene
+        from .render.renderer import Instance, Scene, check_spp
         from .render.renderer import render as draw
         from .render.scene import load_scene, parse_size
         from .render.shading import Lighting
@@ -184,7 +184,7 @@ def _command() -> click.Command:
             if len(paths) != 2:
                 raise LightprobeError("give ENV OUT (ENV a map file or 'sky'), or --scene FILE")
             spec, out = paths
-            env = _environment(spec, reading)
+            check_spp(spp)  # the options first: a bad one is refused before the sky is made
             mat = parse_material(material, fresnel=fresnel, ior=ior, tint=tint)
             mesh = get_mesh(obj, normals, detail)
             objects = [Instance(mesh, mat, normal_map=get_normal_map(normal_map))]
@@ -195,6 +195,7 @@ def _command() -> click.Command:
             if fit:
                 w, h = opts["size"]
                 camera = fit_sphere(camera, *mesh.bounding_sphere(), w / h)
+            env = _environment(spec, reading)
             dyn_size = 128
         w, h = opts["size"]
         check_memory(
