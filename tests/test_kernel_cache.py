@@ -63,12 +63,19 @@ def test_the_stamp_covers_the_constants_the_kernels_compile_in(tmp_path):
     assert kernels.package_stamp(folder, (kinds,)) != before
 
 
-def test_functions_outside_the_package_keep_numba_s_own_locators(tmp_path):
-    source = tmp_path / "elsewhere.py"
+def _outside_module(folder: Path, name: str):
+    """A module ``name`` in ``folder``, outside the package, with one cached
+    numba function ``f(x) = x + 1``."""
+    source = folder / f"{name}.py"
     source.write_text("import numba\n\n@numba.njit(cache=True)\ndef f(x):\n    return x + 1\n")
-    spec = importlib.util.spec_from_file_location("elsewhere", source)
+    spec = importlib.util.spec_from_file_location(name, source)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
+    return module
+
+
+def test_functions_outside_the_package_keep_numba_s_own_locators(tmp_path):
+    module = _outside_module(tmp_path, "elsewhere")
     assert not type(module.f._cache._impl._locator).__name__.startswith("Lightprobe")
 
 
@@ -81,11 +88,7 @@ def test_every_cached_kernel_looks_in_the_prebuilt_folder_first():
 
 
 def test_functions_outside_the_package_never_look_in_the_prebuilt_folder(tmp_path):
-    source = tmp_path / "elsewhere2.py"
-    source.write_text("import numba\n\n@numba.njit(cache=True)\ndef f(x):\n    return x + 1\n")
-    spec = importlib.util.spec_from_file_location("elsewhere2", source)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = _outside_module(tmp_path, "elsewhere2")
     assert module.f._cache._prebuilt is None
     assert module.f(1) == 2
 
@@ -117,11 +120,7 @@ def test_a_save_holds_the_cache_folder_lock(monkeypatch):
 
 
 def test_functions_outside_the_package_save_as_numba_does(tmp_path, monkeypatch):
-    source = tmp_path / "elsewhere3.py"
-    source.write_text("import numba\n\n@numba.njit(cache=True)\ndef f(x):\n    return x + 1\n")
-    spec = importlib.util.spec_from_file_location("elsewhere3", source)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = _outside_module(tmp_path, "elsewhere3")
     cache = module.f._cache
     seen = []
     monkeypatch.setattr(
