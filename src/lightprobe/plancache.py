@@ -126,16 +126,10 @@ def load(name: str, names: tuple[str, ...]) -> dict | None:
         The entry exists but does not match what its ``meta.json`` records
         (or that is not one this version wrote).
     """
-    root = _root()
-    if root is None:
+    opened = _open_entry(name)
+    if opened is None:
         return None
-    folder = root / name
-    try:
-        fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY | os.O_NONBLOCK)
-    except OSError:  # missing (the usual case), or not a folder: nothing to read
-        if folder.exists() or folder.is_symlink():
-            raise Damaged(f"{folder} is not a folder") from None
-        return None
+    folder, fd = opened
     try:
         meta = _read_meta(fd, folder)
         if set(meta["arrays"]) != set(names):
@@ -159,14 +153,13 @@ def shapes(name: str) -> dict | None:
     reading them (what a caller sizes its work by before it loads the entry),
     or None when there is no such entry, caching is off, or the record is
     not one this version wrote (:func:`load` then says what is wrong)."""
-    root = _root()
-    if root is None:
-        return None
-    folder = root / name
     try:
-        fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY | os.O_NONBLOCK)
-    except OSError:
+        opened = _open_entry(name)
+    except Damaged:
         return None
+    if opened is None:
+        return None
+    folder, fd = opened
     try:
         arrays = _read_meta(fd, folder)["arrays"]
         out = {a: tuple(r.get("shape")) for a, r in arrays.items()}
@@ -176,6 +169,28 @@ def shapes(name: str) -> dict | None:
         os.close(fd)
     ok = all(type(d) is int and d >= 0 for s in out.values() for d in s)
     return out if ok else None
+
+
+def _open_entry(name: str) -> tuple[Path, int] | None:
+    """Entry ``name``'s folder and a descriptor open on it, or None when caching
+    is off or there is no such entry.
+
+    Raises
+    ------
+    Damaged
+        Something other than a folder is there.
+    """
+    root = _root()
+    if root is None:
+        return None
+    folder = root / name
+    try:
+        fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY | os.O_NONBLOCK)
+    except OSError:  # missing (the usual case), or not a folder: nothing to read
+        if folder.exists() or folder.is_symlink():
+            raise Damaged(f"{folder} is not a folder") from None
+        return None
+    return folder, fd
 
 
 def _vanished(fd: int, folder: Path) -> bool:
