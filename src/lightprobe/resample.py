@@ -83,9 +83,7 @@ from .kernels import thread_count
 from .parallel import threads
 from .projections import Projection
 from .projections.kinds import CUBE, LATLONG
-from .sparse import _NMAX, _SLACK, KMAX, Plan, texel_areas
-from .sparse import energy_scale as _energy_scale
-from .sparse import spike_delta as _spike_delta
+from .sparse import _NMAX, _SLACK, KMAX, Plan, energy_factors, texel_areas
 
 
 @dataclass(frozen=True, eq=False)
@@ -595,12 +593,9 @@ def resample(
         sums, top = _source_stats(flat, p.src_area, p.colw, src_shape[2])
         e_in, e_abs, e_w = sums.sum(axis=0)
         spk, excess = _bright(flat, src_shape[2], e_abs, top)
-        if spk.size:
-            # A bright texel's excess goes through W diag(Ω / c): exactly its energy.
-            c = p.colw[spk].astype(np.float64)
-            delta = _spike_delta(p.src_area, src_shape[2], spk, excess, c)
-            e_w = e_w + (c[:, None] * delta).sum(axis=0)
-        scale = _energy_scale(e_in, e_abs, e_w)
+        # A bright texel's excess goes through W diag(Ω / c): exactly its energy.
+        c = p.colw[spk].astype(np.float64)
+        delta, scale = energy_factors(p.src_area, src_shape[2], spk, excess, c, e_in, e_abs, e_w)
     out = np.empty((p.corner.size, c_n), np.float32)
     operator = (p.ent, p.corner, p.tap, src_shape[2])
     threads(kr.apply_operator, p.corner.size, *operator, flat, scale, out, grain=4096)
@@ -760,14 +755,13 @@ def _energy_finish(out, tables, spk, excess, hits, totals, per):
     """
     src_rows, dst_rows, dst_width, width = tables
     e_in, e_abs, e_w = totals
+    c = np.empty(0)
     if spk.size:
         t, q, w32, w64 = (np.concatenate(h) for h in zip(*hits, strict=True))
         g = texel_areas(dst_rows, dst_width, t)
         c = np.bincount(q, weights=g * w64, minlength=spk.size)
         c = c.astype(np.float32).astype(np.float64)  # as a plan keeps its column sums
-        delta = _spike_delta(src_rows, width, spk, excess, c)
-        e_w = e_w + (c[:, None] * delta).sum(axis=0)
-    scale = _energy_scale(e_in, e_abs, e_w)
+    delta, scale = energy_factors(src_rows, width, spk, excess, c, e_in, e_abs, e_w)
     for t0 in range(0, out.shape[0], per):  # in place, a tile at a time: no temporary copy
         out[t0 : t0 + per] *= scale
     if spk.size:

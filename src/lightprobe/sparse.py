@@ -402,6 +402,17 @@ def energy_scale(e_in, e_abs, e_w):
     return np.where(ok, e_in / np.where(ok, e_w, 1.0), 1.0).astype(np.float32)
 
 
+def energy_factors(src_area, width, spk, excess, c, e_in, e_abs, e_w):
+    """The energy step's terms: ``δ`` of the bright texels ``spk``
+    (:func:`spike_delta`, ``(n, C)`` float32, ``c`` their column sums) and the
+    factor per channel (:func:`energy_scale`) once ``Σ c δ`` is added to
+    ``e_w = Σ Ω_i (W L)_i``; ``δ`` is empty where ``spk`` is."""
+    if not spk.size:
+        return np.empty((0, e_in.size), np.float32), energy_scale(e_in, e_abs, e_w)
+    delta = spike_delta(src_area, width, spk, excess, c)
+    return delta, energy_scale(e_in, e_abs, e_w + (c[:, None] * delta).sum(axis=0))
+
+
 def apply(p: Plan, rows: Rows, flat: np.ndarray, width: int, preserve_energy: bool) -> np.ndarray:
     """``W L`` of plan ``p`` (decoded as ``rows``) on source texels ``flat (N, C)``
     float32 (row pitch ``width``), with the energy step when
@@ -420,13 +431,11 @@ def apply(p: Plan, rows: Rows, flat: np.ndarray, width: int, preserve_energy: bo
         return out
     e_in, e_abs, e_w, top = source_sums(flat, p.src_area, p.colw, width)
     limit = spike_limit(e_abs)
-    spk = np.empty(0, np.int64)
+    spk, excess = np.empty(0, np.int64), None
     if np.any(top > limit):
         spk, excess = bright(flat, limit)
-        c = p.colw[spk].astype(np.float64)
-        delta = spike_delta(p.src_area, width, spk, excess, c)
-        e_w = e_w + (c[:, None] * delta).sum(axis=0)
-    scale = energy_scale(e_in, e_abs, e_w)
+    c = p.colw[spk].astype(np.float64)
+    delta, scale = energy_factors(p.src_area, width, spk, excess, c, e_in, e_abs, e_w)
     out *= scale
     if spk.size:
         spike_rows(rows, spk, delta * scale, out)
