@@ -1,6 +1,7 @@
 #!/usr/bin/env python
 """The EXR write of a conversion's output: OpenImageIO's ZIP writer beside
-lightprobe.io.exr at several zlib levels and thread counts.
+lightprobe.io.exr with zlib's run-length strategy (its default) and with
+zlib's default strategy at two levels, on two threads and one.
 
     python bench/exr_write.py [--rounds 5] [--sizes 512,1024]
 
@@ -20,6 +21,7 @@ import statistics
 import sys
 import tempfile
 import time
+import zlib
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -57,14 +59,27 @@ def main(argv=None) -> None:
         images[n] = faces_to_layout(cube.faces, "hcross").astype("float16")
     writers = {"OpenImageIO zip": oiio_write}
     writers["OpenImageIO zip:1"] = lambda p, x: oiio_write(p, x, "zip:1")
+
     def prep(path, x):  # the numpy part of ours alone (heights are multiples of 16)
         u = exr.words(x)
         exr._predicted(u.reshape(-1, exr.LINES, *u.shape[1:]))
 
+    def strategy(st, level=1, threads=None):  # ours with another zlib strategy
+        def write(p, x):
+            keep, exr.STRATEGY = exr.STRATEGY, st
+            try:
+                exr.write(p, x, level=level, threads=threads)
+            finally:
+                exr.STRATEGY = keep
+
+        return write
+
     writers["ours, reorder and predictor only"] = prep
-    for level in (1, 2, 4):
-        writers[f"ours, level {level}"] = lambda p, x, lv=level: exr.write(p, x, level=lv)
-    writers["ours, level 1, 1 thread"] = lambda p, x: exr.write(p, x, level=1, threads=1)
+    writers["ours, Z_RLE (default)"] = lambda p, x: exr.write(p, x)
+    writers["ours, Z_RLE, 1 thread"] = lambda p, x: exr.write(p, x, threads=1)
+    for level in (1, 2):
+        writers[f"ours, level {level}, default strategy"] = strategy(zlib.Z_DEFAULT_STRATEGY, level)
+    writers["ours, level 1, default strategy, 1 thread"] = strategy(zlib.Z_DEFAULT_STRATEGY, 1, 1)
     got = {}
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(a.rounds):

@@ -141,7 +141,7 @@ def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path, monkeypat
     def fail(*a, **k):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(exr.zlib, "compress", fail)
+    monkeypatch.setattr(exr, "deflate", fail)
     with pytest.raises(LightprobeError, match="out.exr: cannot write"):
         images.write_image(path, _pixels(40, 8, 3))
     assert path.read_bytes() == b"old"

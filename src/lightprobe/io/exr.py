@@ -1,15 +1,17 @@
-"""A ZIP-compressed scanline OpenEXR writer whose blocks compress in parallel.
+"""A ZIP-compressed scanline OpenEXR writer whose blocks are made in parallel.
 
 OpenImageIO compresses an OpenEXR file's blocks on one thread here, and the
 write is the largest part of a 2k or 4k conversion (bench/README.md,
 "Whole process").  ZIP compression is per block of 16 scanlines, each block
-on its own, and :func:`zlib.compress` releases the GIL, so a pool of threads
-compresses the blocks side by side; the byte reordering and the predictor
-before it run over the whole image at once in numpy.  Only what
-:func:`lightprobe.io.images.write_image` writes to a plain ``.exr`` is
-covered: one part, scanlines, half or float channels, the standard header
-attributes and OpenEXR's ``envmap``; MIP chains and other attributes go
-through OpenImageIO.
+on its own, and numpy's copies and ufuncs and zlib's deflate release the
+GIL, so a pool of threads makes the blocks side by side: each its
+scanlines (cut from the image, or assembled from a cube's faces by
+:func:`lightprobe.io.layouts.layout_rows`, so a cross's empty cells are
+never a whole image), their cast to half, the byte reordering, the
+predictor and the deflate.  Only what :func:`lightprobe.io.images.write_image`
+writes to a plain ``.exr`` is covered: one part, scanlines, half or float
+channels, the standard header attributes and OpenEXR's ``envmap``; MIP
+chains and other attributes go through OpenImageIO.
 
 The file layout is OpenEXR's (*Kainz et al. 2013, "Technical Introduction
 to OpenEXR"*, and the OpenEXR file layout document): the magic number and
@@ -38,7 +40,10 @@ import numpy as np
 LINES = 16
 #: zlib level: the fastest, for files a little larger than OpenEXR's default
 #: level makes (bench/README.md, "Whole process", 2026-12-20, the own writer).
+#: With :data:`STRATEGY` ``Z_RLE`` zlib ignores it (any level but 0, stored).
 LEVEL = 1
+#: zlib strategy (:func:`deflate`).
+STRATEGY = zlib.Z_RLE
 _MAGIC, _VERSION = 20000630, 2
 _HALF, _FLOAT = 1, 2
 _ZIP = 3
@@ -54,6 +59,12 @@ class Spec:
     """What a file of :func:`write` holds besides its pixels."""
 
     envmap: str | None = None  # OpenEXR's envmap attribute: 'latlong', 'cube' or None
+    dtype: str = "half"  # the stored type: 'half' or 'float'
+
+    @property
+    def store(self) -> np.dtype:
+        """The stored type as numpy's: float16 or float32."""
+        return np.dtype(np.float16 if self.dtype == "half" else np.float32)
 
 
 def _attribute(name: str, kind: str, value: bytes) -> bytes:
@@ -88,15 +99,17 @@ def header(width: int, height: int, names: tuple, pixel: int, envmap: str | None
     return b"".join(_attribute(*a) for a in attrs) + b"\0"
 
 
-def words(data: np.ndarray) -> np.ndarray:
-    """``data (H, W, C)`` float16 or float32 as the little-endian 16-bit words a
-    file stores, ``(H, C, W, k)`` (``k`` words a value): scanlines of channels
-    in alphabetical order, which for every set of names here (RGB, RGBA, Y,
-    YA) is the reverse of theirs.  A view where ``data`` is C-contiguous and
-    little-endian."""
+def words(data: np.ndarray, dtype=None) -> np.ndarray:
+    """``data (H, W, C)`` as the little-endian 16-bit words a file of ``dtype``
+    (float16 or float32; default ``data``'s) stores, ``(H, C, W, k)`` (``k``
+    words a value): scanlines of channels in alphabetical order, which for
+    every set of names here (RGB, RGBA, Y, YA) is the reverse of theirs.  A
+    view where ``data`` is C-contiguous, little-endian and of ``dtype``; else
+    one cast (numpy's, round to nearest even) and copy."""
     h, w, c = data.shape
-    little = np.ascontiguousarray(data, data.dtype.newbyteorder("<"))
-    k = data.dtype.itemsize // 2
+    dtype = np.dtype(dtype or data.dtype)
+    little = np.ascontiguousarray(data, dtype.newbyteorder("<"))
+    k = dtype.itemsize // 2
     return little.view("<u2").reshape(h, w, c, k)[:, :, ::-1].transpose(0, 2, 1, 3)
 
 
@@ -126,13 +139,34 @@ def block_spans(height: int) -> list[tuple[int, int]]:
     return [(y, min(height, y + LINES)) for y in range(0, height, LINES)]
 
 
+def deflate(data, level: int = LEVEL) -> bytes:
+    """``data`` (bytes-like) as one zlib stream, with zlib's run-length strategy.
+
+    ZIP's predictor turns smooth pixels and a cross's empty cells into long
+    runs of one byte value, which ``Z_RLE`` finds (matches at distance 1
+    only) faster than level 1's hash chains, and here into smaller files
+    (bench/README.md, "Whole process"): any zlib reader inflates it.  zlib
+    releases the GIL while it works, so blocks deflate side by side."""
+    z = zlib.compressobj(level, zlib.DEFLATED, 15, 8, STRATEGY)
+    return z.compress(data) + z.flush()
+
+
+def _block(rows, dtype: np.dtype, y0: int, y1: int, level: int) -> bytes:
+    """The stored bytes of the block of scanlines ``y0:y1``: ``rows(y0, y1)``
+    cast to ``dtype``, reordered, predicted and deflated, or as it is where
+    that does not shrink it."""
+    u = words(np.asarray(rows(y0, y1)), dtype)
+    z = deflate(_predicted(u[None])[0], level)
+    return z if len(z) < 2 * u.size else np.ascontiguousarray(u).tobytes()
+
+
 def write(path: str | os.PathLike, data: np.ndarray, envmap: str | None = None,
-          level: int = LEVEL, threads: int | None = None) -> None:  # fmt: skip
+          level: int = LEVEL, threads: int | None = None, dtype=None) -> None:  # fmt: skip
     """Write ``data (H, W, C)`` (float16 or float32, C = 1-4, named as
-    :data:`NAMES`) to ``path`` as a ZIP-compressed scanline OpenEXR file,
-    with OpenEXR's ``envmap`` attribute when ``envmap`` is 'latlong' or
-    'cube'.  The blocks compress on ``threads`` threads (default: one per
-    CPU).  Not atomic: write to a temporary name (as
+    :data:`NAMES`) to ``path`` as a ZIP-compressed scanline OpenEXR file
+    of ``dtype`` (float16 or float32; default ``data``'s), with OpenEXR's
+    ``envmap`` attribute when ``envmap`` is 'latlong' or 'cube'
+    (:func:`write_rows`).  Not atomic: write to a temporary name (as
     :func:`lightprobe.io.images.atomic_write` does).
 
     Raises
@@ -140,25 +174,40 @@ def write(path: str | os.PathLike, data: np.ndarray, envmap: str | None = None,
     OSError
         If the file cannot be written.
     """
-    h, w, c = data.shape
-    pixel = {np.dtype(np.float16): _HALF, np.dtype(np.float32): _FLOAT}[data.dtype]
+    write_rows(path, data.shape, lambda y0, y1: data[y0:y1], dtype or data.dtype, envmap,
+               level, threads)  # fmt: skip
+
+
+def write_rows(path: str | os.PathLike, shape: tuple, rows, dtype, envmap: str | None = None,
+               level: int = LEVEL, threads: int | None = None) -> None:  # fmt: skip
+    """Write an image of ``shape (H, W, C)`` whose scanlines ``y0:y1`` are
+    ``rows(y0, y1)`` (an ``(y1 - y0, W, C)`` array, cast to ``dtype``: float16
+    or float32) as :func:`write` does, without the whole image in memory.
+
+    Each block is made, cast, reordered, predicted and deflated on its own
+    (:func:`_block`), on ``threads`` threads (default: one per CPU): numpy's
+    copies and ufuncs and zlib release the GIL, so the whole pipeline runs
+    side by side, not only the deflate.  ``rows`` is called from those
+    threads, once per block, and must not depend on the order of the calls.
+    Not atomic (see :func:`write`).
+
+    Raises
+    ------
+    OSError
+        If the file cannot be written.
+    """
+    h, w, c = shape
+    dtype = np.dtype(dtype)
+    pixel = {np.dtype(np.float16): _HALF, np.dtype(np.float32): _FLOAT}[dtype]
     from concurrent.futures import ThreadPoolExecutor  # (a write needs it; info, sh... do not)
 
-    u = words(data)
-    full = h // LINES
-    pred = []
-    if full:
-        pred += list(_predicted(u[: full * LINES].reshape(full, LINES, *u.shape[1:])))
-    if h % LINES:
-        pred += list(_predicted(u[full * LINES :][None]))
     spans = block_spans(h)
-    workers = max(1, min(threads or os.cpu_count() or 1, len(pred)))
-    with ThreadPoolExecutor(workers) as pool:
-        packed = list(pool.map(lambda b: zlib.compress(b, level), pred))
-    del pred
-    # A block that does not shrink is stored as it is.
-    chunks = [z if len(z) < 2 * u[y0:y1].size else np.ascontiguousarray(u[y0:y1]).tobytes()
-              for z, (y0, y1) in zip(packed, spans, strict=True)]  # fmt: skip
+    workers = max(1, min(threads or os.cpu_count() or 1, len(spans)))
+    if workers == 1:
+        chunks = [_block(rows, dtype, y0, y1, level) for y0, y1 in spans]
+    else:
+        with ThreadPoolExecutor(workers) as pool:
+            chunks = list(pool.map(lambda s: _block(rows, dtype, *s, level), spans))
     head = struct.pack("<ii", _MAGIC, _VERSION) + header(w, h, NAMES[c], pixel, envmap)
     at = len(head) + 8 * len(chunks)
     offsets = []

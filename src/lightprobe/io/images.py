@@ -44,6 +44,7 @@ from ..errors import LightprobeError, LightprobeWarning
 from ..tonemap import TONEMAPS, linear_to_srgb, srgb_to_linear
 from ..tonemap import tonemap as apply_tonemap
 from . import exr
+from .layouts import faces_to_layout, layout_rows
 from .pixelformats import rgb_channels
 
 READ_EXTENSIONS = (".exr", ".hdr", ".pfm", ".png", ".jpg", ".jpeg", ".tif", ".tiff")
@@ -312,6 +313,7 @@ def write_image(
     dtype: str | None = None,
     attributes: dict | None = None,
     mips: list[np.ndarray] | None = None,
+    layout: str | None = None,
 ) -> None:
     """Write pixels to an image file, atomically.
 
@@ -348,6 +350,11 @@ def write_image(
         mip-mapped file (the OpenEXR ``envmap`` cube map with mips, for
         instance).  A chain of other sizes, or one that stops early, is
         refused.
+    layout : str, optional
+        ``pixels`` are a cube's ``(6, N, N, C)`` faces, written packed into
+        this layout (:func:`~lightprobe.io.layouts.faces_to_layout`); a plain
+        .exr is written band by band from the faces
+        (:func:`~lightprobe.io.layouts.layout_rows`), never packed whole.
 
     Raises
     ------
@@ -374,7 +381,13 @@ def write_image(
             f"choose one of {', '.join(WRITE_DTYPES[ext])}"
         )
     dtype = stored
+    own = ext == ".exr" and not mips and set(attributes or {}) <= {"envmap"}
     pixels = np.asarray(pixels)
+    if layout is not None:
+        if own:  # our EXR writer takes the packed image's rows from the faces
+            _write_exr_cube(p, pixels, layout, dtype, _envmap(attributes or {}, name), name)
+            return
+        pixels = faces_to_layout(pixels, layout)
     if pixels.ndim == 2:
         pixels = pixels[..., None]
     if pixels.ndim != 3 or pixels.shape[0] < 1 or pixels.shape[1] < 1:
@@ -389,17 +402,17 @@ def write_image(
         raise LightprobeError(
             f"{name}: a {ext} file stores {' or '.join(map(str, counts))} channels, got {c}"
         )
+    if own:  # A plain half or float EXR: our own writer, its blocks made in parallel.
+        data = _exr_ready(pixels, dtype, name, stacklevel=3)
+        spec = exr.Spec(_envmap(attributes or {}, name), dtype)
+        atomic_write(p, lambda tmp: _write_file(tmp, [data], spec, name), name)
+        return
     if dtype in ("uint8", "uint16"):
         data = _encode_ldr(pixels, dtype, exposure, tonemap)
     elif dtype == "half":
         data = half_pixels(pixels, name, stacklevel=3)
     else:
         data = np.ascontiguousarray(pixels, dtype=np.float32)
-    if ext == ".exr" and not mips and set(attributes or {}) <= {"envmap"}:
-        # A plain half or float EXR: our own writer, its blocks compressed in parallel.
-        own = exr.Spec(_envmap(attributes or {}, name))
-        atomic_write(p, lambda tmp: _write_file(tmp, [data], own, name), name)
-        return
     spec = oiio.ImageSpec(w, h, c, _OIIO_TYPES[dtype])
     spec.channelnames = _CHANNEL_NAMES[c]
     spec.alpha_channel = _ALPHA.get(c, -1)
@@ -428,6 +441,27 @@ def write_image(
         spec.attribute("openexr:levelmode", 1)
         spec.tile_width = spec.tile_height = 64  # one tile size on every level, as OpenEXR needs
     atomic_write(p, lambda tmp: _write_file(tmp, levels, spec, name), name)
+
+
+def _exr_ready(pixels: np.ndarray, dtype: str, name: str, stacklevel: int) -> np.ndarray:
+    """``pixels`` for our EXR writer to store as ``dtype`` ('half' or 'float'),
+    which casts them block by block: for half, :func:`half_ready`'s (the file
+    then holds :func:`half_pixels`' values bit for bit); for float, float32.
+    ``stacklevel`` is a warning's, counted from here."""
+    if dtype == "half":
+        return half_ready(pixels, name, stacklevel=stacklevel + 1)
+    return np.ascontiguousarray(pixels, dtype=np.float32)
+
+
+def _write_exr_cube(p: Path, faces, layout: str, dtype: str, envmap, name: str) -> None:
+    """A cube's faces packed into ``layout``, written by our EXR writer band by
+    band (:func:`~lightprobe.io.layouts.layout_rows`), atomically."""
+    faces = _exr_ready(np.asarray(faces), dtype, name, stacklevel=4)
+    shape, rows = layout_rows(faces, layout)
+    if shape[2] not in exr.NAMES:
+        raise LightprobeError(f"{name}: a .exr file stores 1, 2, 3 or 4 channels, got {shape[2]}")
+    spec = exr.Spec(envmap, dtype)
+    atomic_write(p, lambda tmp: exr.write_rows(tmp, shape, rows, spec.store, envmap), name)
 
 
 def _mip_chain_problem(shapes: list[tuple]) -> str | None:
@@ -497,11 +531,19 @@ def half_pixels(pixels: np.ndarray, name: str = "pixels", *, stacklevel: int = 2
     -------
     float16 ndarray, C-contiguous
     """
+    data = half_ready(pixels, name, stacklevel=stacklevel + 1)
+    return data if data.dtype == np.float16 else data.astype(np.float16)
+
+
+def half_ready(pixels: np.ndarray, name: str = "pixels", *, stacklevel: int = 2) -> np.ndarray:
+    """``pixels`` clamped as :func:`half_pixels` clamps them, still float32
+    (C-contiguous; float16 input is returned as it is): what a writer that
+    casts to half later, a block at a time, takes.  Parameters as
+    :func:`half_pixels`'."""
     x = np.asarray(pixels)
     if x.dtype == np.float16:
         return np.ascontiguousarray(x)
-    data = _clamp_half(np.ascontiguousarray(x, dtype=np.float32), name, stacklevel + 1)
-    return data.astype(np.float16)
+    return _clamp_half(np.ascontiguousarray(x, dtype=np.float32), name, stacklevel + 1)
 
 
 def _clamp_half(data: np.ndarray, name: str, stacklevel: int) -> np.ndarray:
@@ -815,7 +857,7 @@ def _write_file(tmp: Path, levels: list[np.ndarray], spec, name: str) -> None:
         _write_pfm(tmp, levels[0])
         return
     if isinstance(spec, exr.Spec):
-        exr.write(tmp, levels[0], spec.envmap)
+        exr.write(tmp, levels[0], spec.envmap, dtype=spec.store)
         return
     out = oiio.ImageOutput.create(str(tmp))
     if out is None:

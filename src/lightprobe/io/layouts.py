@@ -88,6 +88,38 @@ def faces_to_layout(faces: np.ndarray, layout: str) -> np.ndarray:
     LightprobeError
         If the layout is unknown or ``faces`` is not six square faces.
     """
+    shape, rows = layout_rows(faces, layout)
+    return rows(0, shape[0])
+
+
+def layout_rows(faces: np.ndarray, layout: str, dtype=None):
+    """The image :func:`faces_to_layout` packs, a band of rows at a time.
+
+    Parameters
+    ----------
+    faces : (6, N, N, C) ndarray
+        Faces +X, -X, +Y, -Y, +Z, -Z in GL orientation.
+    layout : {'hcross', 'vcross', 'hstrip', 'vstrip'}
+        Arrangement of the cells.
+    dtype : numpy dtype, optional
+        The rows' type (default ``faces``'); faces are cast as
+        :meth:`numpy.ndarray.astype` casts.
+
+    Returns
+    -------
+    shape : tuple (rows * N, cols * N, C)
+        The packed image's shape.
+    rows : callable
+        ``rows(y0, y1)`` is the packed image's rows ``y0:y1``, a new
+        ``(y1 - y0, cols * N, C)`` array (empty cells 0), made from the faces
+        alone: a writer takes the image band by band without it ever
+        existing whole (a cross's empty cells are half of it).
+
+    Raises
+    ------
+    LightprobeError
+        If the layout is unknown or ``faces`` is not six square faces.
+    """
     spec = _layout(layout)
     faces = np.asarray(faces)
     if faces.ndim != 4 or faces.shape[0] != 6 or faces.shape[1] != faces.shape[2]:
@@ -95,12 +127,20 @@ def faces_to_layout(faces: np.ndarray, layout: str) -> np.ndarray:
             f"a cube needs faces of shape (6, N, N, C), got shape {tuple(faces.shape)}"
         )
     n, c = faces.shape[1], faces.shape[3]
-    image = np.zeros((spec.rows * n, spec.cols * n, c), dtype=faces.dtype)
-    for face, (row, col, rotated) in zip(faces, spec.cells, strict=True):
-        image[row * n : (row + 1) * n, col * n : (col + 1) * n] = (
-            face[::-1, ::-1] if rotated else face
-        )
-    return image
+    dtype = np.dtype(dtype or faces.dtype)
+    width = spec.cols * n
+    cells = [(face[::-1, ::-1] if rotated else face, row * n, col * n)
+             for face, (row, col, rotated) in zip(faces, spec.cells, strict=True)]  # fmt: skip
+
+    def rows(y0: int, y1: int) -> np.ndarray:
+        band = np.zeros((y1 - y0, width, c), dtype)
+        for face, top, left in cells:
+            a, b = max(y0, top), min(y1, top + n)
+            if a < b:
+                band[a - y0 : b - y0, left : left + n] = face[a - top : b - top]
+        return band
+
+    return (spec.rows * n, width, c), rows
 
 
 def layout_to_faces(image: np.ndarray, layout: str) -> np.ndarray:

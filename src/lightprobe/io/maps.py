@@ -23,13 +23,13 @@ from ..projections.cube import is_signed_permutation, reorient_cube
 from .images import (
     check_finite,
     check_memory,
-    half_pixels,
+    half_ready,
     read_image,
     stored_dtype,
     temp_name,
     write_image,
 )
-from .layouts import face_paths, faces_to_layout, guess_layout, layout_to_faces
+from .layouts import face_paths, guess_layout, layout_to_faces
 from .texture import container_of, read_texture, write_texture
 
 #: OpenEXR stacks cube faces +X, -X, +Y, -Y, +Z, -Z top to bottom; turned
@@ -288,10 +288,12 @@ def save(
     else:
         faces = env.faces
         if stored_dtype(path, dtype) == "half":
-            # Converted before packing: half the values (a cross's empty cells
-            # are none) and a half-size image; write_image stores them as they are.
-            faces = half_pixels(faces, str(path), stacklevel=3)
-        image = faces_to_layout(faces, layout)
+            # Clamped here, so a warning names the caller; write_image casts
+            # the faces (never a cross's empty cells) as it packs them.
+            faces = half_ready(faces, str(path), stacklevel=3)
+        write_image(path, faces, exposure=exposure, tonemap=tonemap, dtype=dtype,
+                    attributes=attrs, layout=layout)  # fmt: skip
+        return [Path(path)]
     write_image(path, image, exposure=exposure, tonemap=tonemap, dtype=dtype, attributes=attrs)
     return [Path(path)]
 
