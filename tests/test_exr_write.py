@@ -166,3 +166,46 @@ def test_a_real_map_compresses_as_openimageio_does(tmp_path, shared_data):
     images.write_image(theirs, cross, attributes={"lightprobe:oiio": 1})
     assert abs(ours.stat().st_size / theirs.stat().st_size - 1) < 0.15
     assert np.array_equal(_oiio(ours)[0], _oiio(theirs)[0])
+
+
+@pytest.mark.parametrize("layout", ["hcross", "vcross", "hstrip", "vstrip"])
+def test_layout_rows_are_the_packed_image_band_by_band(layout):
+    from lightprobe.io.layouts import faces_to_layout, layout_rows
+
+    faces = _pixels(6 * 9, 9, 3, seed=3).reshape(6, 9, 9, 3)
+    whole = faces_to_layout(faces, layout)
+    shape, rows = layout_rows(faces, layout, np.float16)
+    assert shape == whole.shape
+    for step in (16, 5, 1):
+        bands = [rows(y, min(shape[0], y + step)) for y in range(0, shape[0], step)]
+        got = np.concatenate(bands)
+        assert got.dtype == np.float16
+        assert got.view(np.uint16).tobytes() == whole.astype(np.float16).view(np.uint16).tobytes()
+
+
+def test_a_saved_cube_is_written_from_its_faces_never_packed_whole(tmp_path, monkeypatch):
+    """The EXR of a cube holds the packed cross's half values, bit for bit, and
+    no whole cross is made (only bands of a block's 16 rows)."""
+    from lightprobe import EnvMap, save
+    from lightprobe.io import layouts
+
+    faces = np.abs(_pixels(6 * 40, 40, 3, seed=4)).reshape(6, 40, 40, 3)
+    faces[~np.isfinite(faces)] = 1.0
+    want = layouts.faces_to_layout(faces, "hcross").astype(np.float16)
+    made = []
+    real = layouts.layout_rows
+
+    def spy(*a, **k):
+        shape, rows = real(*a, **k)
+
+        def band(y0, y1):
+            made.append(y1 - y0)
+            return rows(y0, y1)
+
+        return shape, band
+
+    monkeypatch.setattr(images, "layout_rows", spy)
+    save(EnvMap.from_array(faces, "cube"), tmp_path / "c.exr")
+    assert made and max(made) <= exr.LINES and sum(made) == want.shape[0]
+    got = oiio.ImageBuf(str(tmp_path / "c.exr")).get_pixels(oiio.HALF)
+    assert got.view(np.uint16).tobytes() == want.view(np.uint16).tobytes()
