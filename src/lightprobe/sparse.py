@@ -185,8 +185,9 @@ def corner_weights(tap: np.ndarray) -> tuple:
     below right) from their fixed-point fractions ``tap = gx | gy << 16``,
     computed as the kernels compute them."""
     unit = np.float32(1.0 / FRAC_ONE)
-    gx = np.multiply(tap & 0xFFFF, unit, dtype=np.float32)
-    gy = np.multiply(tap >> 16, unit, dtype=np.float32)
+    # (16-bit fractions: as int32, whose conversion to float numpy vectorises)
+    gx = np.multiply((tap & 0xFFFF).view(np.int32), unit, dtype=np.float32)
+    gy = np.multiply((tap >> 16).view(np.int32), unit, dtype=np.float32)
     hx, hy = np.float32(1.0) - gx, np.float32(1.0) - gy
     return hx * hy, gx * hy, hx * gy, gx * gy
 
@@ -265,10 +266,14 @@ def decode(p: Plan, pitch: int, n_src: int, what: str) -> Rows:
             row = np.repeat(np.arange(many.size), sizes)
             bad_rows |= np.bincount(row[bad_word], minlength=many.size) > 0
         bad_many = int(np.count_nonzero(bad_rows))
-        qf = q.astype(np.float32)
-        total = np.concatenate([[0], np.cumsum(q, dtype=np.uint64)])
+        # (q < 2^16: as int32, whose conversion to float numpy vectorises, not uint32's)
+        qf = q.view(np.int32).astype(np.float32)
+        # Σ q of each row, exact (rows are contiguous, in order, and end at n_ent:
+        # checked above); a segmented sum, not a cumulative sum of every word,
+        # in int32 where no row can reach 2^31 (numpy's widening casts are slow).
+        wide = np.uint64 if sizes.max() >= 1 << 15 else None
+        qs = np.add.reduceat(q.view(np.int32), heads, dtype=wide).astype(np.float32)
         del q
-        qs = (total[ends] - total[heads]).astype(np.float32)  # Σ q of each row, exact
         inv = np.float32(1.0) / np.maximum(qs, np.float32(1.0))
     else:
         bad_many, idx, qf = 0, np.empty(0, np.int64), np.empty(0, np.float32)
