@@ -134,7 +134,7 @@ def load(name: str, names: tuple[str, ...]) -> dict | None:
         meta = _read_meta(fd, folder)
         if set(meta["arrays"]) != set(names):
             raise Damaged(f"{folder / 'meta.json'} lists arrays {sorted(meta['arrays'])}")
-        arrays = {a: _read_array(fd, folder, a, meta["arrays"][a]) for a in names}
+        arrays = dict(zip(names, _read_arrays(fd, folder, names, meta["arrays"]), strict=True))
     except Damaged:
         if _vanished(fd, folder):  # another process removed or replaced it meanwhile
             return None
@@ -246,6 +246,23 @@ def _read_meta(fd: int, folder: Path) -> dict:
     if not ok:
         raise Damaged(f"{path} is not a format-{_FORMAT} plan record")
     return meta
+
+
+#: Entries above this many bytes are read and checked on two threads.
+_PARALLEL_BYTES = 8 << 20
+
+
+def _read_arrays(fd: int, folder: Path, names, records: dict) -> list[np.ndarray]:
+    """Arrays ``names`` of the entry open as ``fd`` (:func:`_read_array`), a large
+    entry's on two threads: the read and the CRC release the GIL, and a 4k
+    plan is 142 MB (bench/README.md, "Whole process")."""
+    total = sum(r.get("bytes", 0) for r in records.values() if isinstance(r.get("bytes"), int))
+    if total < _PARALLEL_BYTES or len(names) < 2:
+        return [_read_array(fd, folder, a, records[a]) for a in names]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(2) as pool:
+        return list(pool.map(lambda a: _read_array(fd, folder, a, records[a]), names))
 
 
 def _read_array(fd: int, folder: Path, name: str, record: dict) -> np.ndarray:

@@ -418,11 +418,29 @@ def energy_factors(src_area, width, spk, excess, c, e_in, e_abs, e_w):
     return delta, energy_scale(e_in, e_abs, e_w + (c[:, None] * delta).sum(axis=0))
 
 
-def apply(p: Plan, rows: Rows, flat: np.ndarray, width: int, preserve_energy: bool) -> np.ndarray:
+def energy_sums(p: Plan, flat: np.ndarray, width: int) -> tuple:
+    """What the energy step needs of the source texels ``flat (N, C)`` float32
+    (row pitch ``width``) beyond ``W L``: ``Σ Ω L``, ``Σ Ω |L|``, ``Σ c L``
+    (:func:`source_sums`), the bright texels and their excess
+    (:func:`bright`; an empty index and None where there are none).  It
+    reads the source and the plan's areas and column sums only, not its
+    rows, so it can run beside the decode and the product (:func:`convert`)."""
+    e_in, e_abs, e_w, top = source_sums(flat, p.src_area, p.colw, width)
+    limit = spike_limit(e_abs)
+    spk, excess = np.empty(0, np.int64), None
+    if np.any(top > limit):
+        spk, excess = bright(flat, limit)
+    return e_in, e_abs, e_w, spk, excess
+
+
+def apply(p: Plan, rows: Rows, flat: np.ndarray, width: int, preserve_energy: bool,
+          sums=None) -> np.ndarray:  # fmt: skip
     """``W L`` of plan ``p`` (decoded as ``rows``) on source texels ``flat (N, C)``
     float32 (row pitch ``width``), with the energy step when
     ``preserve_energy`` and the plan covers the sphere, float32 ``(T, C)``:
     what :func:`lightprobe.resample.resample` computes with its kernels.
+    ``sums``, when given, is a callable returning :func:`energy_sums` of
+    ``flat`` (a future's ``result``, computed beside this).
 
     The energy step is the kernels' (see :mod:`lightprobe.resample`): the
     bright texels (above :func:`spike_limit`) send their excess through the
@@ -434,11 +452,7 @@ def apply(p: Plan, rows: Rows, flat: np.ndarray, width: int, preserve_energy: bo
     apply_rows(rows, flat, out)
     if not (preserve_energy and p.full):
         return out
-    e_in, e_abs, e_w, top = source_sums(flat, p.src_area, p.colw, width)
-    limit = spike_limit(e_abs)
-    spk, excess = np.empty(0, np.int64), None
-    if np.any(top > limit):
-        spk, excess = bright(flat, limit)
+    e_in, e_abs, e_w, spk, excess = sums() if sums else energy_sums(p, flat, width)
     c = p.colw[spk].astype(np.float64)
     delta, scale = energy_factors(p.src_area, width, spk, excess, c, e_in, e_abs, e_w)
     out *= scale
@@ -529,18 +543,29 @@ def convert(
     if found is None:
         return None
     data = np.ascontiguousarray(data, np.float32)
-    name, shapes, mkey = found
-    if _LAST and _LAST[0][0] == name:
-        p, rows = _LAST[0][1:3]
-    else:
-        try:
-            p = cached_plan(src, src_shape, dst, dst_shape, mkey, kmax)
-            if p is None:
-                return None
-            rows = decode(p, w, f * h * w, str(plancache.cache_dir() / name))
-        except plancache.Damaged:
-            return None
-        _LAST[:] = [(name, p, rows, shapes)]
     flat = data.reshape(-1, data.shape[3])
-    out = apply(p, rows, flat, w, preserve_energy)
+    name, shapes, mkey = found
+    warm = _LAST and _LAST[0][0] == name
+    try:
+        p = _LAST[0][1] if warm else cached_plan(src, src_shape, dst, dst_shape, mkey, kmax)
+    except plancache.Damaged:
+        return None
+    if p is None:
+        return None
+    from concurrent.futures import ThreadPoolExecutor
+
+    # The energy step's sums over the source need the plan's areas, not its
+    # rows: one thread takes them while this one decodes the rows and applies
+    # them (numpy releases the GIL in both; a free core halves that part).
+    with ThreadPoolExecutor(1) as pool:
+        sums = pool.submit(energy_sums, p, flat, w) if preserve_energy and p.full else None
+        if warm:
+            rows = _LAST[0][2]
+        else:
+            try:
+                rows = decode(p, w, f * h * w, str(plancache.cache_dir() / name))
+            except plancache.Damaged:
+                return None
+            _LAST[:] = [(name, p, rows, shapes)]
+        out = apply(p, rows, flat, w, preserve_energy, sums and sums.result)
     return out.reshape(*dst_shape, data.shape[3])
