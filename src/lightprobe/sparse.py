@@ -246,20 +246,22 @@ def decode(p: Plan, pitch: int, n_src: int, what: str) -> Rows:
         zero = q == 0  # entries of weight 0: a rebase, or refused in a plain row
         zero[heads] = False  # a head of weight 0 is an empty row
         zero[lengths] = False
-        plain = code < PLAIN
-        if plain.all():
-            bad_word = zero
-        else:  # rows with rebases: each adds offset << 16 to the base from there on
-            bad_word = zero & np.repeat(plain, sizes)
-            rebase = zero & ~bad_word
-            inc = np.where(rebase, off.astype(np.int64) << 16, 0)
-            run = np.cumsum(inc)
-            run -= np.repeat((run - inc)[heads], sizes)
-            off = np.where(rebase, 0, off) + run
-        del zero
+        rb = np.flatnonzero(code >= PLAIN)  # the (few) rows with rebases
+        bad_word = zero
         idx = np.repeat(base, sizes)
         idx += off
-        del off
+        if rb.size:  # each rebase adds offset << 16 to its row's base from there on
+            lens = sizes[rb]
+            first = np.cumsum(lens) - lens  # each such row's first word among theirs
+            at = np.repeat(heads[rb] - first, lens) + np.arange(int(lens.sum()))  # their words
+            rebase = zero[at]
+            bad_word = zero.copy()
+            bad_word[at] = False  # a zero weight there is a rebase, not a refusal
+            inc = np.where(rebase, off[at].astype(np.int64) << 16, 0)
+            run = np.cumsum(inc)
+            run -= np.repeat((run - inc)[first], lens)
+            idx[at] = np.repeat(base[rb], lens) + np.where(rebase, 0, off[at]) + run
+        del zero, off
         bad_word |= idx >= n_src
         bad_rows = base >= n_src
         if np.any(bad_word):
