@@ -1,8 +1,8 @@
 #!/usr/bin/env python
 """Whole processes: lightprobe's commands beside py360convert, skylibs and cmft.
 
-    python bench/process.py [--rounds 5] [--sizes 1k,2k,4k] [--cases e2c,c2e,irr,sh,info]
-                            [--no-phases]
+    python bench/process.py [--rounds 5] [--sizes 1k,2k,4k]
+                            [--cases e2c,e2c-hdr,c2e,irr,sh,info] [--no-phases]
 
 Every cell is a whole process started from a shell (interpreter start,
 imports, reading, work, writing, exit), the median wall time of ``--rounds``
@@ -20,6 +20,8 @@ cube -> lat-long, in ``~/.cache/lightprobe-bench/process`` (or
 
 * ``e2c``: lat-long 1k/2k/4k -> cube 256/512/1024, an EXR out (half, zip;
   cmft writes .hdr: it has no EXR writer);
+* ``e2c-hdr`` (with ``e2c``): the same conversions with lightprobe writing
+  the RGBE .hdr hcross cmft writes, beside cmft's row again;
 * ``c2e``: cube 512 -> lat-long 2048;
 * ``irr``: irradiance cube 32² (lightprobe: SH, its default; cmft:
   ``--filter irradiance``, also SH);
@@ -197,6 +199,12 @@ def cases(files: dict, out: Path, sizes, wanted) -> list:
             if cm:
                 t["cmft"] = cmft_args(cm, src, out / f"c_{name}", "none", face, "hcross")
             rows.append((f"lat-long {w} -> cube {face}, EXR out", with_baseline(t)))
+            if "e2c-hdr" in wanted:  # the format cmft writes (RGBE .hdr), beside it
+                t = {"lightprobe": lp("convert", src, out / f"lp_{name}.hdr", "--to", "cube",
+                                      "--size", face)}  # fmt: skip
+                if cm:
+                    t["cmft"] = cmft_args(cm, src, out / f"ch_{name}", "none", face, "hcross")
+                rows.append((f"lat-long {w} -> cube {face}, HDR out", with_baseline(t)))
         if "irr" in wanted:
             t = {"lightprobe": lp("irradiance", src, out / f"lpi_{name}.exr")}
             if cm:
@@ -350,7 +358,7 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--sizes", default="1k,2k,4k")
-    ap.add_argument("--cases", default="e2c,c2e,irr,sh,info")
+    ap.add_argument("--cases", default="e2c,e2c-hdr,c2e,irr,sh,info")
     ap.add_argument("--no-phases", action="store_true")
     ap.add_argument("--baseline", type=Path, help="another tree's src folder, run beside")
     a = ap.parse_args(argv)
