@@ -221,10 +221,15 @@ class EnvMap:
         kmax = sparse.KMAX if kmax is None else kmax
         # A cached plan applied with numpy where that beats importing numba.
         out = sparse.convert(self.faces, self.projection, proj, shape, m, kmax, preserve_energy)
-        if out is None:
-            from . import resample as rs
+        if out is None:  # the kernels' way: its cached plan is read while numba imports
+            sparse.prefetch(self.projection, self.shape, proj, shape, m, kmax)
+            try:
+                from . import resample as rs
 
-            out = rs.resample(self.faces, self.projection, proj, shape, m, kmax, preserve_energy)
+                out = rs.resample(self.faces, self.projection, proj, shape, m, kmax,
+                                  preserve_energy)  # fmt: skip
+            finally:
+                sparse.drop_prefetched()
         return EnvMap(out, proj, out_frame)
 
     def plan_matrix(self, frame: np.ndarray | None = None) -> np.ndarray:

@@ -149,12 +149,49 @@ def cached_plan(src, src_shape, dst, dst_shape, mkey: bytes, kmax: int) -> Plan 
         The entry exists but cannot be used.
     """
     name = plan_name(src, src_shape, dst, dst_shape, mkey, kmax)
+    ahead = _PREFETCHED.pop(name, None)
+    if ahead is not None:
+        return ahead.result()
+    return _read_plan(name, src_shape, dst_shape)
+
+
+def _read_plan(name: str, src_shape, dst_shape) -> Plan | None:
+    """:func:`cached_plan` of the entry ``name``."""
     cached = plancache.load(name, PLAN_ARRAYS)
     if cached is None:
         return None
     p = Plan(*(cached[a] for a in PLAN_ARRAYS), cached.get("full"))
     check_arrays(p, src_shape, dst_shape, str(plancache.cache_dir() / name))
     return p
+
+
+#: Plans being read on a thread (:func:`prefetch`): cache name -> future.
+_PREFETCHED: dict = {}
+
+
+def prefetch(src, src_shape, dst, dst_shape, matrix, kmax) -> None:
+    """Start reading the cached plan of a conversion the kernels will apply on
+    a thread, for :func:`cached_plan` to take: the read and its CRC check
+    release the GIL, so they run beside numba's import, which the kernels'
+    first use costs (bench/README.md, "Whole process").  Nothing is started
+    where the cache holds no such plan, or once the kernels are imported.  :func:`drop_prefetched` forgets
+    one the kernels did not take (a plan over today's cache limit)."""
+    if "lightprobe.resample" in sys.modules:  # numba is in: nothing to read beside
+        return
+    mkey = matrix_key(None if matrix is None else np.asarray(matrix, np.float64))
+    name = plan_name(src, tuple(src_shape), dst, tuple(dst_shape), mkey, kmax)
+    if name in _PREFETCHED or plancache.shapes(name) is None:
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    pool = ThreadPoolExecutor(1, thread_name_prefix="lightprobe-plan")
+    _PREFETCHED[name] = pool.submit(_read_plan, name, tuple(src_shape), tuple(dst_shape))
+    pool.shutdown(wait=False)
+
+
+def drop_prefetched() -> None:
+    """Forget the plans :func:`prefetch` started that nothing took."""
+    _PREFETCHED.clear()
 
 
 @dataclass(frozen=True, eq=False)
