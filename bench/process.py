@@ -7,7 +7,9 @@
 Every cell is a whole process started from a shell (interpreter start,
 imports, reading, work, writing, exit), the median wall time of ``--rounds``
 interleaved rounds: each round runs every tool of every case once, so a
-burst of load on the shared machine hits them alike.  Ratios are the peer's
+burst of load on the shared machine hits them alike.  A second table gives
+the same processes' CPU seconds (user + system, every thread), steadier
+than wall time where other work shares the cores.  Ratios are the peer's
 median over lightprobe's (below 1: the peer is faster).  ``--baseline SRC`` runs another tree's
 lightprobe (its ``src`` folder, e.g. the main branch's, exported) as one more
 column, for a before/after in the same rounds.
@@ -52,6 +54,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import shutil
 import statistics
 import subprocess
@@ -354,6 +357,23 @@ def import_time(env, rounds) -> float:
 
 
 # -------------------------------------------------------------------- main
+def table(rows, tools, got) -> None:
+    """A markdown table of each case's medians of ``got``, ratios to lightprobe's."""
+    print()
+    print("| whole process | " + " | ".join(tools) + " |")
+    print("|---|" + "---|" * len(tools))
+    for label, r in rows:
+        base = statistics.median(got[label, "lightprobe"])
+        cells = []
+        for t in tools:
+            if t not in r:
+                cells.append("–")
+                continue
+            m = statistics.median(got[label, t])
+            cells.append(f"{m:.2f} s" if t == "lightprobe" else f"{m:.2f} s ({m / base:.2f}×)")
+        print(f"| {label} | " + " | ".join(cells) + " |")
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=5)
@@ -386,26 +406,25 @@ def main(argv=None) -> None:
             peers.wall(argv, env)
     load = [os.getloadavg()[0]]
     times = {(label, t): [] for label, r in rows for t in r}
+    cpu = {(label, t): [] for label, r in rows for t in r}
     for _ in range(a.rounds):
         for label, r in rows:
             for t, argv in r.items():
+                before = resource.getrusage(resource.RUSAGE_CHILDREN)
                 times[label, t].append(peers.wall(argv, env))
+                after = resource.getrusage(resource.RUSAGE_CHILDREN)
+                cpu[label, t].append(after.ru_utime + after.ru_stime
+                                     - before.ru_utime - before.ru_stime)  # fmt: skip
         load.append(os.getloadavg()[0])
     print(f"whole processes, median of {a.rounds} interleaved rounds, {os.cpu_count()} CPUs, "
           f"load {min(load):.1f}-{max(load):.1f}; peers: s (ratio to lightprobe)")  # fmt: skip
+    table(rows, tools, times)
     print()
-    print("| whole process | " + " | ".join(tools) + " |")
-    print("|---|" + "---|" * len(tools))
-    for label, r in rows:
-        base = statistics.median(times[label, "lightprobe"])
-        cells = []
-        for t in tools:
-            if t not in r:
-                cells.append("–")
-                continue
-            m = statistics.median(times[label, t])
-            cells.append(f"{m:.2f} s" if t == "lightprobe" else f"{m:.2f} s ({m / base:.2f}×)")
-        print(f"| {label} | " + " | ".join(cells) + " |")
+    print(
+        "CPU seconds of the same processes (user + system, all threads; cmft runs "
+        "2 workers): on a loaded machine the steadier measure of work"
+    )
+    table(rows, tools, cpu)
     print()
     print(f"`import lightprobe` (whole process, median of {a.rounds}): "
           f"{import_time(env, a.rounds):.3f} s")  # fmt: skip
