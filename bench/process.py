@@ -47,7 +47,8 @@ registries (what the first kernel a process loads costs; only a conversion
 whose cached plan the kernels apply imports numba at all, the "product"
 column says which way it ran, and the script checks that the others do
 not), the command's work (with the kernels it loads from numba's cache,
-timed and counted) and the write, each the median of ``--rounds``.
+timed and counted) and the write, each the median of ``--rounds``; with
+``--baseline``, the baseline's phases too, interleaved with lightprobe's.
 """
 
 from __future__ import annotations
@@ -303,7 +304,7 @@ print(json.dumps([t1 - t0, t2 - t1, t4 - t3, t5 - t4, t_read - t2, t6 - t5, sum(
 """
 
 
-def phases(files, out, env, rounds) -> list:
+def phases(files, out, trees: dict, rounds) -> dict:
     jobs = [("e2c 1k -> 256", "e2c", files["1k"], 256),
             ("e2c 2k -> 512", "e2c", files["2k"], 512),
             ("e2c 4k -> 1024", "e2c", files["4k"], 1024),
@@ -314,14 +315,18 @@ def phases(files, out, env, rounds) -> list:
             ("info 2k (EXR)", "info", files["2k exr"], 0)]  # fmt: skip
     import json
 
-    got = {j[0]: [] for j in jobs}
+    got = {(t, j[0]): [] for t in trees for j in jobs}
     for _ in range(rounds):
         for label, kind, src, size in jobs:
-            argv = [sys.executable, "-c", PHASES, kind, str(src), str(out / f"ph_{kind}.exr")]
-            argv.append(str(size))
-            done = subprocess.run(argv, env=env, capture_output=True, text=True, check=True)
-            got[label].append(json.loads(done.stdout.strip().splitlines()[-1]))
-    return [(k, [statistics.median(col) for col in zip(*v, strict=True)]) for k, v in got.items()]
+            for tree, env in trees.items():  # interleaved: each job by each tree in turn
+                argv = [sys.executable, "-c", PHASES, kind, str(src), str(out / f"ph_{kind}.exr")]
+                argv.append(str(size))
+                done = subprocess.run(argv, env=env, capture_output=True, text=True, check=True)
+                got[tree, label].append(json.loads(done.stdout.strip().splitlines()[-1]))
+    return {
+        t: [(j[0], [statistics.median(c) for c in zip(*got[t, j[0]], strict=True)]) for j in jobs]
+        for t in trees
+    }
 
 
 def path_of(p) -> str:
@@ -433,18 +438,23 @@ def main(argv=None) -> None:
           + ", ".join(f"{k} {v:.3f} s" for k, v in floor.items()))  # fmt: skip
     if a.no_phases:
         return
-    print()
-    print(f"lightprobe phases inside one process, seconds, median of {a.rounds}:")
-    print()
-    print(
-        "| process | numpy | import cli | numba import | numba registries | read | work "
-        "| of which kernel loads (count) | write | product |"
-    )
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    for label, p in phases(files, out, env, a.rounds):
-        cells = [f"{v:.3f}" for v in p[:6]] + [f"{p[6]:.3f} ({p[7]:.0f})", f"{p[8]:.3f}"]
-        cells.append(path_of(p) if label.startswith(("e2c", "c2e")) else "–")
-        print(f"| {label} | " + " | ".join(cells) + " |")
+    trees = {"lightprobe": env}
+    if BASELINE:  # the baseline's phases too, in the same rounds
+        trees["baseline"] = env | {"PYTHONPATH": str(BASELINE[0])}
+    got = phases(files, out, trees, a.rounds)
+    for tree in trees:
+        print()
+        print(f"{tree} phases inside one process, seconds, median of {a.rounds}:")
+        print()
+        print(
+            "| process | numpy | import cli | numba import | numba registries | read | work "
+            "| of which kernel loads (count) | write | product |"
+        )
+        print("|---|---|---|---|---|---|---|---|---|---|")
+        for label, p in got[tree]:
+            cells = [f"{v:.3f}" for v in p[:6]] + [f"{p[6]:.3f} ({p[7]:.0f})", f"{p[8]:.3f}"]
+            cells.append(path_of(p) if label.startswith(("e2c", "c2e")) else "–")
+            print(f"| {label} | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":
