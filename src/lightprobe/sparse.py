@@ -174,8 +174,9 @@ def prefetch(src, src_shape, dst, dst_shape, matrix, kmax) -> None:
     a thread, for :func:`cached_plan` to take: the read and its CRC check
     release the GIL, so they run beside numba's import, which the kernels'
     first use costs (bench/README.md, "Whole process").  Nothing is started
-    where the cache holds no such plan, or once the kernels are imported.  :func:`drop_prefetched` forgets
-    one the kernels did not take (a plan over today's cache limit)."""
+    where the cache holds no such plan, or once the kernels are imported.
+    :func:`drop_prefetched` forgets one the kernels did not take (a plan over
+    today's cache limit)."""
     if "lightprobe.resample" in sys.modules:  # numba is in: nothing to read beside
         return
     mkey = matrix_key(None if matrix is None else np.asarray(matrix, np.float64))
