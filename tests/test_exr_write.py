@@ -156,7 +156,7 @@ def test_a_bad_envmap_is_refused_naming_the_file(tmp_path):
 
 def test_a_real_map_compresses_as_openimageio_does(tmp_path, shared_data):
     """On a real map the file is within 15 % of OpenImageIO's default ZIP size
-    (zlib's fastest level against OpenEXR's default)."""
+    (zlib's run-length strategy against OpenEXR's default level)."""
     src = shared_data / "latlong" / "rooitou_park_1k.hdr"
     if not src.exists():
         pytest.skip(f"{src} not found")
