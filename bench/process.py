@@ -1,13 +1,15 @@
 #!/usr/bin/env python
 """Whole processes: lightprobe's commands beside py360convert, skylibs and cmft.
 
-    python bench/process.py [--rounds 5] [--sizes 1k,2k,4k] [--cases e2c,c2e,irr,sh,info]
-                            [--no-phases]
+    python bench/process.py [--rounds 5] [--sizes 1k,2k,4k]
+                            [--cases e2c,e2c-hdr,c2e,irr,sh,info] [--no-phases]
 
 Every cell is a whole process started from a shell (interpreter start,
 imports, reading, work, writing, exit), the median wall time of ``--rounds``
 interleaved rounds: each round runs every tool of every case once, so a
-burst of load on the shared machine hits them alike.  Ratios are the peer's
+burst of load on the shared machine hits them alike.  A second table gives
+the same processes' CPU seconds (user + system, every thread), steadier
+than wall time where other work shares the cores.  Ratios are the peer's
 median over lightprobe's (below 1: the peer is faster).  ``--baseline SRC`` runs another tree's
 lightprobe (its ``src`` folder, e.g. the main branch's, exported) as one more
 column, for a before/after in the same rounds.
@@ -20,6 +22,8 @@ cube -> lat-long, in ``~/.cache/lightprobe-bench/process`` (or
 
 * ``e2c``: lat-long 1k/2k/4k -> cube 256/512/1024, an EXR out (half, zip;
   cmft writes .hdr: it has no EXR writer);
+* ``e2c-hdr`` (with ``e2c``): the same conversions with lightprobe writing
+  the RGBE .hdr hcross cmft writes, beside cmft's row again;
 * ``c2e``: cube 512 -> lat-long 2048;
 * ``irr``: irradiance cube 32² (lightprobe: SH, its default; cmft:
   ``--filter irradiance``, also SH);
@@ -43,13 +47,15 @@ registries (what the first kernel a process loads costs; only a conversion
 whose cached plan the kernels apply imports numba at all, the "product"
 column says which way it ran, and the script checks that the others do
 not), the command's work (with the kernels it loads from numba's cache,
-timed and counted) and the write, each the median of ``--rounds``.
+timed and counted) and the write, each the median of ``--rounds``; with
+``--baseline``, the baseline's phases too, interleaved with lightprobe's.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import shutil
 import statistics
 import subprocess
@@ -197,6 +203,12 @@ def cases(files: dict, out: Path, sizes, wanted) -> list:
             if cm:
                 t["cmft"] = cmft_args(cm, src, out / f"c_{name}", "none", face, "hcross")
             rows.append((f"lat-long {w} -> cube {face}, EXR out", with_baseline(t)))
+            if "e2c-hdr" in wanted:  # the format cmft writes (RGBE .hdr), beside it
+                t = {"lightprobe": lp("convert", src, out / f"lp_{name}.hdr", "--to", "cube",
+                                      "--size", face)}  # fmt: skip
+                if cm:
+                    t["cmft"] = cmft_args(cm, src, out / f"ch_{name}", "none", face, "hcross")
+                rows.append((f"lat-long {w} -> cube {face}, HDR out", with_baseline(t)))
         if "irr" in wanted:
             t = {"lightprobe": lp("irradiance", src, out / f"lpi_{name}.exr")}
             if cm:
@@ -292,7 +304,7 @@ print(json.dumps([t1 - t0, t2 - t1, t4 - t3, t5 - t4, t_read - t2, t6 - t5, sum(
 """
 
 
-def phases(files, out, env, rounds) -> list:
+def phases(files, out, trees: dict, rounds) -> dict:
     jobs = [("e2c 1k -> 256", "e2c", files["1k"], 256),
             ("e2c 2k -> 512", "e2c", files["2k"], 512),
             ("e2c 4k -> 1024", "e2c", files["4k"], 1024),
@@ -303,14 +315,18 @@ def phases(files, out, env, rounds) -> list:
             ("info 2k (EXR)", "info", files["2k exr"], 0)]  # fmt: skip
     import json
 
-    got = {j[0]: [] for j in jobs}
+    got = {(t, j[0]): [] for t in trees for j in jobs}
     for _ in range(rounds):
         for label, kind, src, size in jobs:
-            argv = [sys.executable, "-c", PHASES, kind, str(src), str(out / f"ph_{kind}.exr")]
-            argv.append(str(size))
-            done = subprocess.run(argv, env=env, capture_output=True, text=True, check=True)
-            got[label].append(json.loads(done.stdout.strip().splitlines()[-1]))
-    return [(k, [statistics.median(col) for col in zip(*v, strict=True)]) for k, v in got.items()]
+            for tree, env in trees.items():  # interleaved: each job by each tree in turn
+                argv = [sys.executable, "-c", PHASES, kind, str(src), str(out / f"ph_{kind}.exr")]
+                argv.append(str(size))
+                done = subprocess.run(argv, env=env, capture_output=True, text=True, check=True)
+                got[tree, label].append(json.loads(done.stdout.strip().splitlines()[-1]))
+    return {
+        t: [(j[0], [statistics.median(c) for c in zip(*got[t, j[0]], strict=True)]) for j in jobs]
+        for t in trees
+    }
 
 
 def path_of(p) -> str:
@@ -346,11 +362,28 @@ def import_time(env, rounds) -> float:
 
 
 # -------------------------------------------------------------------- main
+def table(rows, tools, got) -> None:
+    """A markdown table of each case's medians of ``got``, ratios to lightprobe's."""
+    print()
+    print("| whole process | " + " | ".join(tools) + " |")
+    print("|---|" + "---|" * len(tools))
+    for label, r in rows:
+        base = statistics.median(got[label, "lightprobe"])
+        cells = []
+        for t in tools:
+            if t not in r:
+                cells.append("–")
+                continue
+            m = statistics.median(got[label, t])
+            cells.append(f"{m:.2f} s" if t == "lightprobe" else f"{m:.2f} s ({m / base:.2f}×)")
+        print(f"| {label} | " + " | ".join(cells) + " |")
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--sizes", default="1k,2k,4k")
-    ap.add_argument("--cases", default="e2c,c2e,irr,sh,info")
+    ap.add_argument("--cases", default="e2c,e2c-hdr,c2e,irr,sh,info")
     ap.add_argument("--no-phases", action="store_true")
     ap.add_argument("--baseline", type=Path, help="another tree's src folder, run beside")
     a = ap.parse_args(argv)
@@ -378,26 +411,25 @@ def main(argv=None) -> None:
             peers.wall(argv, env)
     load = [os.getloadavg()[0]]
     times = {(label, t): [] for label, r in rows for t in r}
+    cpu = {(label, t): [] for label, r in rows for t in r}
     for _ in range(a.rounds):
         for label, r in rows:
             for t, argv in r.items():
+                before = resource.getrusage(resource.RUSAGE_CHILDREN)
                 times[label, t].append(peers.wall(argv, env))
+                after = resource.getrusage(resource.RUSAGE_CHILDREN)
+                cpu[label, t].append(after.ru_utime + after.ru_stime
+                                     - before.ru_utime - before.ru_stime)  # fmt: skip
         load.append(os.getloadavg()[0])
     print(f"whole processes, median of {a.rounds} interleaved rounds, {os.cpu_count()} CPUs, "
           f"load {min(load):.1f}-{max(load):.1f}; peers: s (ratio to lightprobe)")  # fmt: skip
+    table(rows, tools, times)
     print()
-    print("| whole process | " + " | ".join(tools) + " |")
-    print("|---|" + "---|" * len(tools))
-    for label, r in rows:
-        base = statistics.median(times[label, "lightprobe"])
-        cells = []
-        for t in tools:
-            if t not in r:
-                cells.append("–")
-                continue
-            m = statistics.median(times[label, t])
-            cells.append(f"{m:.2f} s" if t == "lightprobe" else f"{m:.2f} s ({m / base:.2f}×)")
-        print(f"| {label} | " + " | ".join(cells) + " |")
+    print(
+        "CPU seconds of the same processes (user + system, all threads; cmft runs "
+        "2 workers): on a loaded machine the steadier measure of work"
+    )
+    table(rows, tools, cpu)
     print()
     print(f"`import lightprobe` (whole process, median of {a.rounds}): "
           f"{import_time(env, a.rounds):.3f} s")  # fmt: skip
@@ -406,18 +438,23 @@ def main(argv=None) -> None:
           + ", ".join(f"{k} {v:.3f} s" for k, v in floor.items()))  # fmt: skip
     if a.no_phases:
         return
-    print()
-    print(f"lightprobe phases inside one process, seconds, median of {a.rounds}:")
-    print()
-    print(
-        "| process | numpy | import cli | numba import | numba registries | read | work "
-        "| of which kernel loads (count) | write | product |"
-    )
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    for label, p in phases(files, out, env, a.rounds):
-        cells = [f"{v:.3f}" for v in p[:6]] + [f"{p[6]:.3f} ({p[7]:.0f})", f"{p[8]:.3f}"]
-        cells.append(path_of(p) if label.startswith(("e2c", "c2e")) else "–")
-        print(f"| {label} | " + " | ".join(cells) + " |")
+    trees = {"lightprobe": env}
+    if BASELINE:  # the baseline's phases too, in the same rounds
+        trees["baseline"] = env | {"PYTHONPATH": str(BASELINE[0])}
+    got = phases(files, out, trees, a.rounds)
+    for tree in trees:
+        print()
+        print(f"{tree} phases inside one process, seconds, median of {a.rounds}:")
+        print()
+        print(
+            "| process | numpy | import cli | numba import | numba registries | read | work "
+            "| of which kernel loads (count) | write | product |"
+        )
+        print("|---|---|---|---|---|---|---|---|---|---|")
+        for label, p in got[tree]:
+            cells = [f"{v:.3f}" for v in p[:6]] + [f"{p[6]:.3f} ({p[7]:.0f})", f"{p[8]:.3f}"]
+            cells.append(path_of(p) if label.startswith(("e2c", "c2e")) else "–")
+            print(f"| {label} | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":

@@ -149,12 +149,50 @@ def cached_plan(src, src_shape, dst, dst_shape, mkey: bytes, kmax: int) -> Plan 
         The entry exists but cannot be used.
     """
     name = plan_name(src, src_shape, dst, dst_shape, mkey, kmax)
+    ahead = _PREFETCHED.pop(name, None)
+    if ahead is not None:
+        return ahead.result()
+    return _read_plan(name, src_shape, dst_shape)
+
+
+def _read_plan(name: str, src_shape, dst_shape) -> Plan | None:
+    """:func:`cached_plan` of the entry ``name``."""
     cached = plancache.load(name, PLAN_ARRAYS)
     if cached is None:
         return None
     p = Plan(*(cached[a] for a in PLAN_ARRAYS), cached.get("full"))
     check_arrays(p, src_shape, dst_shape, str(plancache.cache_dir() / name))
     return p
+
+
+#: Plans being read on a thread (:func:`prefetch`): cache name -> future.
+_PREFETCHED: dict = {}
+
+
+def prefetch(src, src_shape, dst, dst_shape, matrix, kmax) -> None:
+    """Start reading the cached plan of a conversion the kernels will apply on
+    a thread, for :func:`cached_plan` to take: the read and its CRC check
+    release the GIL, so they run beside numba's import, which the kernels'
+    first use costs (bench/README.md, "Whole process").  Nothing is started
+    where the cache holds no such plan, or once the kernels are imported.
+    :func:`drop_prefetched` forgets one the kernels did not take (a plan over
+    today's cache limit)."""
+    if "lightprobe.resample" in sys.modules:  # numba is in: nothing to read beside
+        return
+    mkey = matrix_key(None if matrix is None else np.asarray(matrix, np.float64))
+    name = plan_name(src, tuple(src_shape), dst, tuple(dst_shape), mkey, kmax)
+    if name in _PREFETCHED or plancache.shapes(name) is None:
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    pool = ThreadPoolExecutor(1, thread_name_prefix="lightprobe-plan")
+    _PREFETCHED[name] = pool.submit(_read_plan, name, tuple(src_shape), tuple(dst_shape))
+    pool.shutdown(wait=False)
+
+
+def drop_prefetched() -> None:
+    """Forget the plans :func:`prefetch` started that nothing took."""
+    _PREFETCHED.clear()
 
 
 @dataclass(frozen=True, eq=False)
@@ -185,8 +223,9 @@ def corner_weights(tap: np.ndarray) -> tuple:
     below right) from their fixed-point fractions ``tap = gx | gy << 16``,
     computed as the kernels compute them."""
     unit = np.float32(1.0 / FRAC_ONE)
-    gx = np.multiply(tap & 0xFFFF, unit, dtype=np.float32)
-    gy = np.multiply(tap >> 16, unit, dtype=np.float32)
+    # (16-bit fractions: as int32, whose conversion to float numpy vectorises)
+    gx = np.multiply((tap & 0xFFFF).view(np.int32), unit, dtype=np.float32)
+    gy = np.multiply((tap >> 16).view(np.int32), unit, dtype=np.float32)
     hx, hy = np.float32(1.0) - gx, np.float32(1.0) - gy
     return hx * hy, gx * hy, hx * gy, gx * gy
 
@@ -245,30 +284,36 @@ def decode(p: Plan, pitch: int, n_src: int, what: str) -> Rows:
         zero = q == 0  # entries of weight 0: a rebase, or refused in a plain row
         zero[heads] = False  # a head of weight 0 is an empty row
         zero[lengths] = False
-        plain = code < PLAIN
-        if plain.all():
-            bad_word = zero
-        else:  # rows with rebases: each adds offset << 16 to the base from there on
-            bad_word = zero & np.repeat(plain, sizes)
-            rebase = zero & ~bad_word
-            inc = np.where(rebase, off.astype(np.int64) << 16, 0)
-            run = np.cumsum(inc)
-            run -= np.repeat((run - inc)[heads], sizes)
-            off = np.where(rebase, 0, off) + run
-        del zero
+        rb = np.flatnonzero(code >= PLAIN)  # the (few) rows with rebases
+        bad_word = zero
         idx = np.repeat(base, sizes)
         idx += off
-        del off
+        if rb.size:  # each rebase adds offset << 16 to its row's base from there on
+            lens = sizes[rb]
+            first = np.cumsum(lens) - lens  # each such row's first word among theirs
+            at = np.repeat(heads[rb] - first, lens) + np.arange(int(lens.sum()))  # their words
+            rebase = zero[at]
+            bad_word = zero.copy()
+            bad_word[at] = False  # a zero weight there is a rebase, not a refusal
+            inc = np.where(rebase, off[at].astype(np.int64) << 16, 0)
+            run = np.cumsum(inc)
+            run -= np.repeat((run - inc)[first], lens)
+            idx[at] = np.repeat(base[rb], lens) + np.where(rebase, 0, off[at]) + run
+        del zero, off
         bad_word |= idx >= n_src
         bad_rows = base >= n_src
         if np.any(bad_word):
             row = np.repeat(np.arange(many.size), sizes)
             bad_rows |= np.bincount(row[bad_word], minlength=many.size) > 0
         bad_many = int(np.count_nonzero(bad_rows))
-        qf = q.astype(np.float32)
-        total = np.concatenate([[0], np.cumsum(q, dtype=np.uint64)])
+        # (q < 2^16: as int32, whose conversion to float numpy vectorises, not uint32's)
+        qf = q.view(np.int32).astype(np.float32)
+        # Σ q of each row, exact (rows are contiguous, in order, and end at n_ent:
+        # checked above); a segmented sum, not a cumulative sum of every word,
+        # in int32 where no row can reach 2^31 (numpy's widening casts are slow).
+        wide = np.uint64 if sizes.max() >= 1 << 15 else None
+        qs = np.add.reduceat(q.view(np.int32), heads, dtype=wide).astype(np.float32)
         del q
-        qs = (total[ends] - total[heads]).astype(np.float32)  # Σ q of each row, exact
         inv = np.float32(1.0) / np.maximum(qs, np.float32(1.0))
     else:
         bad_many, idx, qf = 0, np.empty(0, np.int64), np.empty(0, np.float32)
@@ -413,11 +458,29 @@ def energy_factors(src_area, width, spk, excess, c, e_in, e_abs, e_w):
     return delta, energy_scale(e_in, e_abs, e_w + (c[:, None] * delta).sum(axis=0))
 
 
-def apply(p: Plan, rows: Rows, flat: np.ndarray, width: int, preserve_energy: bool) -> np.ndarray:
+def energy_sums(p: Plan, flat: np.ndarray, width: int) -> tuple:
+    """What the energy step needs of the source texels ``flat (N, C)`` float32
+    (row pitch ``width``) beyond ``W L``: ``Σ Ω L``, ``Σ Ω |L|``, ``Σ c L``
+    (:func:`source_sums`), the bright texels and their excess
+    (:func:`bright`; an empty index and None where there are none).  It
+    reads the source and the plan's areas and column sums only, not its
+    rows, so it can run beside the decode and the product (:func:`convert`)."""
+    e_in, e_abs, e_w, top = source_sums(flat, p.src_area, p.colw, width)
+    limit = spike_limit(e_abs)
+    spk, excess = np.empty(0, np.int64), None
+    if np.any(top > limit):
+        spk, excess = bright(flat, limit)
+    return e_in, e_abs, e_w, spk, excess
+
+
+def apply(p: Plan, rows: Rows, flat: np.ndarray, width: int, preserve_energy: bool,
+          sums=None) -> np.ndarray:  # fmt: skip
     """``W L`` of plan ``p`` (decoded as ``rows``) on source texels ``flat (N, C)``
     float32 (row pitch ``width``), with the energy step when
     ``preserve_energy`` and the plan covers the sphere, float32 ``(T, C)``:
     what :func:`lightprobe.resample.resample` computes with its kernels.
+    ``sums``, when given, is a callable returning :func:`energy_sums` of
+    ``flat`` (a future's ``result``, computed beside this).
 
     The energy step is the kernels' (see :mod:`lightprobe.resample`): the
     bright texels (above :func:`spike_limit`) send their excess through the
@@ -429,11 +492,7 @@ def apply(p: Plan, rows: Rows, flat: np.ndarray, width: int, preserve_energy: bo
     apply_rows(rows, flat, out)
     if not (preserve_energy and p.full):
         return out
-    e_in, e_abs, e_w, top = source_sums(flat, p.src_area, p.colw, width)
-    limit = spike_limit(e_abs)
-    spk, excess = np.empty(0, np.int64), None
-    if np.any(top > limit):
-        spk, excess = bright(flat, limit)
+    e_in, e_abs, e_w, spk, excess = sums() if sums else energy_sums(p, flat, width)
     c = p.colw[spk].astype(np.float64)
     delta, scale = energy_factors(p.src_area, width, spk, excess, c, e_in, e_abs, e_w)
     out *= scale
@@ -524,18 +583,29 @@ def convert(
     if found is None:
         return None
     data = np.ascontiguousarray(data, np.float32)
-    name, shapes, mkey = found
-    if _LAST and _LAST[0][0] == name:
-        p, rows = _LAST[0][1:3]
-    else:
-        try:
-            p = cached_plan(src, src_shape, dst, dst_shape, mkey, kmax)
-            if p is None:
-                return None
-            rows = decode(p, w, f * h * w, str(plancache.cache_dir() / name))
-        except plancache.Damaged:
-            return None
-        _LAST[:] = [(name, p, rows, shapes)]
     flat = data.reshape(-1, data.shape[3])
-    out = apply(p, rows, flat, w, preserve_energy)
+    name, shapes, mkey = found
+    warm = _LAST and _LAST[0][0] == name
+    try:
+        p = _LAST[0][1] if warm else cached_plan(src, src_shape, dst, dst_shape, mkey, kmax)
+    except plancache.Damaged:
+        return None
+    if p is None:
+        return None
+    from concurrent.futures import ThreadPoolExecutor
+
+    # The energy step's sums over the source need the plan's areas, not its
+    # rows: one thread takes them while this one decodes the rows and applies
+    # them (numpy releases the GIL in both; a free core halves that part).
+    with ThreadPoolExecutor(1) as pool:
+        sums = pool.submit(energy_sums, p, flat, w) if preserve_energy and p.full else None
+        if warm:
+            rows = _LAST[0][2]
+        else:
+            try:
+                rows = decode(p, w, f * h * w, str(plancache.cache_dir() / name))
+            except plancache.Damaged:
+                return None
+            _LAST[:] = [(name, p, rows, shapes)]
+        out = apply(p, rows, flat, w, preserve_energy, sums and sums.result)
     return out.reshape(*dst_shape, data.shape[3])
