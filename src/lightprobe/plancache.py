@@ -254,8 +254,8 @@ _PARALLEL_BYTES = 8 << 20
 
 def _read_arrays(fd: int, folder: Path, names, records: dict) -> list[np.ndarray]:
     """Arrays ``names`` of the entry open as ``fd`` (:func:`_read_array`), a large
-    entry's on two threads: the read and the CRC release the GIL, and a 4k
-    plan is 142 MB (bench/README.md, "Whole process")."""
+    entry's on two threads: the read and the CRC release the GIL
+    (bench/README.md, "Whole process")."""
     total = sum(r.get("bytes", 0) for r in records.values() if isinstance(r.get("bytes"), int))
     if total < _PARALLEL_BYTES or len(names) < 2:
         return [_read_array(fd, folder, a, records[a]) for a in names]

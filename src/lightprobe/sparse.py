@@ -179,10 +179,10 @@ def prefetch(src, src_shape, dst, dst_shape, matrix, kmax) -> None:
     today's cache limit)."""
     if "lightprobe.resample" in sys.modules:  # numba is in: nothing to read beside
         return
-    mkey = matrix_key(None if matrix is None else np.asarray(matrix, np.float64))
-    name = plan_name(src, tuple(src_shape), dst, tuple(dst_shape), mkey, kmax)
-    if name in _PREFETCHED or plancache.shapes(name) is None:
+    found = _entry(src, tuple(src_shape), dst, tuple(dst_shape), matrix, kmax)
+    if found is None or found[0] in _PREFETCHED:
         return
+    name = found[0]
     from concurrent.futures import ThreadPoolExecutor
 
     pool = ThreadPoolExecutor(1, thread_name_prefix="lightprobe-plan")
@@ -292,8 +292,7 @@ def decode(p: Plan, pitch: int, n_src: int, what: str) -> Rows:
             lens = sizes[rb]
             first = np.cumsum(lens) - lens  # each such row's first word among theirs
             at = np.repeat(heads[rb] - first, lens) + np.arange(int(lens.sum()))  # their words
-            rebase = zero[at]
-            bad_word = zero.copy()
+            rebase = zero[at]  # a copy: zero is free to change now
             bad_word[at] = False  # a zero weight there is a rebase, not a refusal
             inc = np.where(rebase, off[at].astype(np.int64) << 16, 0)
             run = np.cumsum(inc)
@@ -541,14 +540,23 @@ def lookup(src, src_shape, dst, dst_shape, matrix, kmax) -> tuple[str, dict, byt
     the plan of a conversion when it is in the plan cache and numpy applies it
     faster than the kernels (:func:`worth_it`), else None.  ``matrix`` maps
     output to source directions (identity for None)."""
+    found = _entry(src, src_shape, dst, dst_shape, matrix, kmax)
+    if found is None:
+        return None
+    if not worth_it(found[1]["ent"][0], math.prod(dst_shape), math.prod(src_shape)):
+        return None
+    return found
+
+
+def _entry(src, src_shape, dst, dst_shape, matrix, kmax) -> tuple[str, dict, bytes] | None:
+    """The cache name, array shapes and matrix key of a conversion's plan when
+    the plan cache holds one of a plan's arrays, else None."""
     mkey = matrix_key(None if matrix is None else np.asarray(matrix, np.float64))
     name = plan_name(src, src_shape, dst, dst_shape, mkey, kmax)
     if _LAST and _LAST[0][0] == name:
         return name, _LAST[0][3], mkey
     shapes = plancache.shapes(name)
     if shapes is None or set(shapes) != set(PLAN_ARRAYS) or len(shapes["ent"]) != 1:
-        return None
-    if not worth_it(shapes["ent"][0], math.prod(dst_shape), math.prod(src_shape)):
         return None
     return name, shapes, mkey
 

@@ -38,11 +38,11 @@ import numpy as np
 
 #: Scanlines per block of ZIP compression (OpenEXR's ZIP_COMPRESSION).
 LINES = 16
-#: zlib level: the fastest, for files a little larger than OpenEXR's default
-#: level makes (bench/README.md, "Whole process", 2026-12-20, the own writer).
-#: With :data:`STRATEGY` ``Z_RLE`` zlib ignores it (any level but 0, stored).
+#: zlib level: any but 0 (stored); with :data:`STRATEGY` ``Z_RLE`` zlib
+#: ignores which.
 LEVEL = 1
-#: zlib strategy (:func:`deflate`).
+#: zlib strategy (:func:`deflate`): runs only, faster and smaller than level 1's
+#: matches on these predicted words (bench/README.md, "Whole process").
 STRATEGY = zlib.Z_RLE
 _MAGIC, _VERSION = 20000630, 2
 _HALF, _FLOAT = 1, 2

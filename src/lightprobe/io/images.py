@@ -384,6 +384,7 @@ def write_image(
     own = ext == ".exr" and not mips and set(attributes or {}) <= {"envmap"}
     pixels = np.asarray(pixels)
     if layout is not None:
+        _check_channels(pixels.shape[-1], ext, name)
         if own:  # our EXR writer takes the packed image's rows from the faces
             _write_exr_cube(p, pixels, layout, dtype, _envmap(attributes or {}, name), name)
             return
@@ -397,11 +398,7 @@ def write_image(
     if ext == ".hdr" and pixels.shape[2] == 1:  # Radiance RGBE is RGB: grey is R = G = B
         pixels = rgb_channels(pixels)
     h, w, c = pixels.shape
-    counts = _CHANNEL_COUNTS.get(ext, (1, 2, 3, 4))
-    if c not in counts:
-        raise LightprobeError(
-            f"{name}: a {ext} file stores {' or '.join(map(str, counts))} channels, got {c}"
-        )
+    _check_channels(c, ext, name)
     if own:  # A plain half or float EXR: our own writer, its blocks made in parallel.
         data = _exr_ready(pixels, dtype, name, stacklevel=3)
         spec = exr.Spec(_envmap(attributes or {}, name), dtype)
@@ -443,6 +440,14 @@ def write_image(
     atomic_write(p, lambda tmp: _write_file(tmp, levels, spec, name), name)
 
 
+def _check_channels(c: int, ext: str, name: str) -> None:
+    counts = _CHANNEL_COUNTS.get(ext, (1, 2, 3, 4))
+    if c not in counts:
+        raise LightprobeError(
+            f"{name}: a {ext} file stores {' or '.join(map(str, counts))} channels, got {c}"
+        )
+
+
 def _exr_ready(pixels: np.ndarray, dtype: str, name: str, stacklevel: int) -> np.ndarray:
     """``pixels`` for our EXR writer to store as ``dtype`` ('half' or 'float'),
     which casts them block by block: for half, :func:`half_ready`'s (the file
@@ -457,10 +462,8 @@ def _write_exr_cube(p: Path, faces, layout: str, dtype: str, envmap, name: str) 
     """A cube's faces packed into ``layout``, written by our EXR writer band by
     band (:func:`~lightprobe.io.layouts.layout_rows`), atomically."""
     faces = _exr_ready(np.asarray(faces), dtype, name, stacklevel=4)
-    shape, rows = layout_rows(faces, layout)
-    if shape[2] not in exr.NAMES:
-        raise LightprobeError(f"{name}: a .exr file stores 1, 2, 3 or 4 channels, got {shape[2]}")
     spec = exr.Spec(envmap, dtype)
+    shape, rows = layout_rows(faces, layout, spec.store)  # bands made in the stored type
     atomic_write(p, lambda tmp: exr.write_rows(tmp, shape, rows, spec.store, envmap), name)
 
 
