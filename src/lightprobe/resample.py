@@ -848,7 +848,7 @@ def stream(
     kept, damaged, fresh, entry = None, None, None, None
     if rip.tab.shape[0] and n_tex >= plancache.MIN_TEXELS and plancache.cache_dir() is not None:
         entry = streamgrids.name(src, src_shape, dst, dst_shape, _key(b.m), b.kmax, _NMAX, _SLACK,
-                                 ks.ASPECT, RIP_BAND)  # fmt: skip
+                                 ks.ASPECT, RIP_BAND, ks.AREA_MAX, ks.AREA_SHEAR)  # fmt: skip
         # the grids of a conversion as big as a plan worth keeping, kept between calls
         kept, damaged = streamgrids.load(entry, n_tex, b.nlev, rip.tab.shape[1])
         fresh = streamgrids.Grids(n_tex) if kept is None else None
@@ -865,7 +865,7 @@ def stream(
                 on = grids.a > 0
                 fresh.put(t0, lev, np.where(on, grids.kx * grids.ky, cnt), grids.a,
                           np.where(on, grids.kx, nx), np.where(on, grids.ky, ny))  # fmt: skip
-            pyr.build(int((lev + grids.a)[cnt > 0].max(initial=0)))
+            pyr.build(int((lev + _halvings(grids.a))[cnt > 0].max(initial=0)))
             rip.build(pyr.values, lev, grids.a)
             hit = np.zeros(t1 - t0, np.uint8)
             threads(ks.stream_texels, ks.CHUNKS, taps, pyr.args(), t0, lev, nx, ny, cnt, part, hit,
@@ -940,6 +940,12 @@ def _plan_taps_where_bright(b, t0, area, taps, pyr, hit, grids, part):
     grids.a[a:z] = halve
 
 
+def _halvings(a: np.ndarray) -> np.ndarray:
+    """The column halvings of texels whose ``Rips.a`` is ``a``: 0 for one area-weighted
+    tap (:data:`kernels.stream.AREA`), which reads level 0."""
+    return np.where(a == ks.AREA, 0, a)
+
+
 def _kept_counts(kept: dict, t0: int, t1: int, rip: _Rips):
     """:func:`_stream_counts` of texels ``t0 : t1`` from grids kept between calls
     (:mod:`lightprobe.streamgrids`); ``nx, ny`` are 1 where a texel reads
@@ -992,6 +998,7 @@ class _Rips:
     def build(self, pyramid: np.ndarray, lev: np.ndarray, a: np.ndarray) -> None:
         """The halvings texels at levels ``lev`` read (``a``), from ``pyramid``'s
         values (built up to those levels)."""
+        a = _halvings(a)
         sel = np.flatnonzero(a)
         if not sel.size:
             return

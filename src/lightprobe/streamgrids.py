@@ -11,9 +11,10 @@ repeated conversion reads it instead of computing it.
 
 A texel's code is ``lev | a << 3 | (kx - 1) << 7 | (ky - 1) << 11``: its
 pyramid level (< 8), column halvings (< 16) and the grid it samples (at most
-16 x 16, the grid at level ``(lev + a, lev)`` where ``a > 0``).  Texels
-outside that, or with no samples, are :data:`ESCAPE` and listed apart with
-their five numbers.
+16 x 16, the grid at level ``(lev + a, lev)`` where ``a > 0``); a texel that
+is one area-weighted tap (``a`` = :data:`kernels.stream.AREA`) is
+:data:`AREA_CODE`.  Texels outside that, or with no samples, are
+:data:`ESCAPE` and listed apart with their five numbers.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from . import plancache
+from .kernels.stream import AREA
 
 
 @functools.cache
@@ -36,6 +38,8 @@ def _code() -> str:
 
 #: The code of a texel listed apart.
 ESCAPE = np.uint16(0xFFFF)
+#: The code of a texel that is one area-weighted tap (the only other code with bit 15).
+AREA_CODE = np.uint16(0x8000)
 _ARRAYS = ("code", "xt", "xg")
 
 
@@ -52,7 +56,10 @@ class Grids:
         ok = (lev < 8) & (a < 16) & (kx >= 1) & (kx <= 16) & (ky >= 1) & (ky <= 16)
         ok &= (cnt == kx * ky) & (cnt > 0)
         code = lev | a << 3 | (kx - 1) << 7 | (ky - 1) << 11
-        self.code[t0 : t0 + lev.size] = np.where(ok, code, ESCAPE)
+        area = a == AREA
+        code = np.where(area, AREA_CODE, np.where(ok, code, ESCAPE))
+        ok |= area
+        self.code[t0 : t0 + lev.size] = code
         bad = np.flatnonzero(~ok)
         if bad.size:
             self.xt.append(t0 + bad)
@@ -97,6 +104,7 @@ def load(entry: str, n: int, nlev: int, halvings: int):
     if ok:
         c = code[code != ESCAPE].astype(np.int64)
         ok = bool(np.all((c & 7) < nlev) and np.all(((c >> 3) & 15) < top))
+        ok = ok and not np.any((c >= 0x8000) & (c != AREA_CODE))
     if not ok:
         where = plancache.cache_dir() / entry
         return None, plancache.Damaged(f"{where} does not hold this conversion's sample grids")
@@ -108,6 +116,8 @@ def decode(got: dict, t0: int, t1: int):
     c = got["code"][t0:t1].astype(np.int32)
     lev, a = c & 7, (c >> 3) & 15
     kx, ky = ((c >> 7) & 15) + 1, ((c >> 11) & 15) + 1
+    area = c == AREA_CODE
+    a[area], kx[area], ky[area] = AREA, 1, 1
     cnt = kx * ky
     xt = got["xt"]
     lo, hi = np.searchsorted(xt, [t0, t1])

@@ -19,8 +19,18 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
-from .plan import direction_at, inside_uv, level_texel, rotate, texel_grid, to_index, to_uv_coord
-from .projections import from_uv, to_uv
+from .plan import (
+    _edge,
+    _latlong_edges,
+    direction_at,
+    inside_uv,
+    level_texel,
+    rotate,
+    texel_grid,
+    to_index,
+    to_uv_coord,
+)
+from .projections import CUBE, CUBE_AXIS, CUBE_S, CUBE_T, LATLONG, from_uv, to_uv
 
 
 class Rips(NamedTuple):
@@ -51,6 +61,17 @@ CHUNKS, BLOCK = 64, 512
 #: A footprint more than this many times wider (in source columns) than tall
 #: (in rows) reads a level with its columns halved (:class:`Rips`).
 ASPECT = 4.0
+
+
+#: A texel whose footprint is at most this many level-0 source texels wide along
+#: both source axes is one area-weighted tap (:func:`area_axes`).
+AREA_MAX = 1.5
+#: ... and whose footprint's extent along each source axis (its bounding box)
+#: is at most this many times the width of the box it is taken as: a
+#: footprint turned or sheared further keeps its grid (bench/README.md, "Scale").
+AREA_SHEAR = 1.3
+#: ``Rips.a`` of a texel that is one area-weighted tap.
+AREA = 255
 
 
 #: ``atan(t) / t`` on ``0 <= t <= tan(π/8)`` as a polynomial in ``t²``
@@ -121,12 +142,19 @@ def stream_counts(lo, hi, src, dst, m, t0, dst_area, grid_args, lev, nx, ny, cnt
     """
     rim_min, kmax, nmax, slack, nlev = grid_args
     use = rips.tab.shape[0] > 0  # column-halved levels: a lat-long source
+    dh, dw = dst[5], dst[6]
     for t in range(lo, hi):
         cnt[t] = 0
         rips.a[t] = 0
         if dst_area[t] <= 0.0:
             continue
         g = t0 + t
+        if use:
+            face, y, x = g // (dh * dw), (g // dw) % dh, g % dw
+            if area_axes(src, dst, m, face, x, y)[4]:
+                lev[t], nx[t], ny[t], cnt[t] = 0, 1, 1, 1
+                rips.a[t], rips.kx[t], rips.ky[t] = AREA, 1, 1
+                continue
         lv, kx, ky, n, axes = texel_grid(src, dst, m, g, rim_min, kmax, nmax, slack, nlev, use)
         lev[t], nx[t], ny[t], cnt[t] = lv, kx, ky, n
         if use:
@@ -212,16 +240,18 @@ def stream_texels(lo, hi, taps, pyramid, t0, lev, nx, ny, cnt, out, hit, rips):
     its disc tapped once at the nearest point inside), computed and used in
     one loop rather than stored in arrays.
 
-    A texel with ``rips.a > 0`` reads :class:`Rips` instead, on its grid
-    there (:func:`stream_counts`): the mean of bilinear taps of level ``(ℓ +
-    a, ℓ)``, each texel of which is the solid-angle mean of the ``2^a``
-    level-``ℓ`` texels beside each other in its row.  It is still a mean
-    of samples of the pyramid's box-filtered radiance over the footprint, with
-    the box ``2^a`` times wider along the source's rows (that is, along the
-    footprint's long side), so the count of samples is bounded by the
-    footprint's height instead of its area; such a texel reads a bright
-    texel (``hit``) where its taps' blocks at level ``ℓ + a`` of the mark
-    pyramid hold a mark, a superset of what its plan row reads.
+    A texel with ``rips.a == AREA`` is one area-weighted tap of level 0
+    (:func:`_area_texel`).  A texel with other ``rips.a > 0`` reads
+    :class:`Rips` instead, on its grid there (:func:`stream_counts`): the
+    mean of bilinear taps of level ``(ℓ + a, ℓ)``, each texel of which is
+    the solid-angle mean of the ``2^a`` level-``ℓ`` texels beside each
+    other in its row.  It is still a mean of samples of the pyramid's
+    box-filtered radiance over the footprint, with the box ``2^a`` times
+    wider along the source's rows (that is, along the footprint's long
+    side), so the count of samples is bounded by the footprint's height
+    instead of its area; such a texel reads a bright texel (``hit``) where
+    its taps' blocks at level ``ℓ + a`` of the mark pyramid hold a mark, a
+    superset of what its plan row reads.
 
     ``taps`` is ``(src, dst, m, lw, lh, offsets)`` (grids, output-to-source
     rotation, level tables); ``pyramid`` is ``(values (P, C) float32, weight
@@ -234,6 +264,9 @@ def stream_texels(lo, hi, taps, pyramid, t0, lev, nx, ny, cnt, out, hit, rips):
     for chunk in range(lo, hi):
         for blk in range(chunk, n_blocks, CHUNKS):
             for t in range(blk * BLOCK, min(cnt.size, (blk + 1) * BLOCK)):
+                if rips.a.size and rips.a[t] == AREA:
+                    _area_texel(t, taps, values, mark, t0, out, hit, acc)
+                    continue
                 if rips.a.size and rips.a[t] > 0:
                     _rip_texel(t, taps, rips, mark, t0, lev, out, hit, acc)
                     continue
@@ -292,6 +325,161 @@ def _texel(t, taps, values, weight, all_valid, mark, t0, lev, nx, ny, cnt, out, 
         if n_ok > 1:
             for c in range(acc.size):
                 acc[c] /= n_ok
+    for c in range(acc.size):
+        out[t, c] = acc[c]
+
+
+@nb.njit(cache=True, inline="always")
+def area_axes(src, dst, m, face, x, y):
+    """The centre ``(px, py)`` of output texel ``(face, x, y)`` in level-0 texels of
+    a lat-long source and its footprint's widths ``(wx, wy)`` along the
+    source's columns and rows, and whether it is one area-weighted tap
+    (both widths at most :data:`AREA_MAX`, and the footprint near enough
+    aligned with the source's axes: :data:`AREA_SHEAR`): ``(px, py, wx, wy,
+    ok)``.
+
+    The footprint is the parallelogram of the texel's edge vectors ``t_x,
+    t_y`` (:func:`~lightprobe.kernels.plan._edge`, rotated into the source)
+    mapped by the source's pixel Jacobian at the centre direction ``q``:
+    ``u = atan2(x, -z) / 2π + ½`` and ``θ = atan2(s, y)`` (``s = |(x, z)|``)
+    give ``∂px = n_x (x dz - z dx) / (2π s²)`` and ``∂py = n_y (y ds - s dy)
+    / (π (s² + y²))`` with ``ds = (x dx + z dz) / s``, ``n_x, n_y`` the
+    texels per unit of ``u, v``.  With ``(a0, b0) = ∂p(t_x)`` and ``(a1, b1)
+    = ∂p(t_y)``, the footprint's second moments along the source axes are
+    ``(a0² + a1²) / 12`` and ``(b0² + b1²) / 12``: a box of the same moments
+    is ``wx = |(a0, a1)|`` by ``wy = |(b0, b1)|`` texels (exact for a
+    footprint aligned with the axes; a turned one is taken as the box of
+    its moments, and one turned or sheared so much that its bounding box
+    ``|a0| + |a1|`` by ``|b0| + |b1|`` is over :data:`AREA_SHEAR` times that
+    box is not one tap: a box of the same moments misses its shape, and its
+    plan grid is closer to the area integral).
+    """
+    sk, sb, srx, sry, _, sh, sw = src
+    cx, cy, cz, ex, ey, ez, fx, fy, fz = _texel_frame(dst, face, x, y)
+    qx, qy, qz = rotate(m, cx, cy, cz)
+    txx, txy, txz = rotate(m, ex, ey, ez)
+    tyx, tyy, tyz = rotate(m, fx, fy, fz)
+    u, v = latlong_uv(qx, qy, qz)
+    px, py = to_index(u, sw, srx), to_index(v, sh, sry)
+    s2 = qx * qx + qz * qz
+    if s2 < 1e-18:  # on a pole: not one tap
+        return px, py, math.inf, math.inf, False
+    s = math.sqrt(s2)
+    kx = (max(sw - 1, 1) if srx == 1 else sw) / (2.0 * math.pi * s2)
+    ky = (max(sh - 1, 1) if sry == 1 else sh) / (math.pi * (s2 + qy * qy))
+    a0 = kx * (qx * txz - qz * txx)
+    a1 = kx * (qx * tyz - qz * tyx)
+    b0 = ky * (qy * (qx * txx + qz * txz) / s - s * txy)
+    b1 = ky * (qy * (qx * tyx + qz * tyz) / s - s * tyy)
+    wx, wy = math.sqrt(a0 * a0 + a1 * a1), math.sqrt(b0 * b0 + b1 * b1)
+    ok = wx <= AREA_MAX and wy <= AREA_MAX
+    ok = ok and max(abs(a0) + abs(a1), 1.0) <= AREA_SHEAR * max(wx, 1.0)
+    ok = ok and max(abs(b0) + abs(b1), 1.0) <= AREA_SHEAR * max(wy, 1.0)
+    return px, py, wx, wy, ok
+
+
+@nb.njit(cache=True, inline="always")
+def _texel_frame(dst, face, x, y):
+    """The centre direction of output texel ``(face, x, y)`` and its edge vectors
+    ``d(x + ½, y) - d(x - ½, y)`` and ``d(x, y + ½) - d(x, y - ½)``, to second
+    order in the texel's size.
+
+    A cube face's ``d = p / |p|`` with ``p = A + s S + t T`` (its axis and
+    face coordinates, ``|p|² = 1 + s² + t²``): ``∂d/∂s = (S - d (d·S)) / |p|``
+    and ``d·S = s / |p|``, times ``∂s/∂x`` (``2 / W``), and likewise for
+    ``t``.  A lat-long's are :func:`~lightprobe.kernels.plan._latlong_edges`;
+    other outputs take the differences themselves.
+    """
+    dk, db, drx, dry, _, dh, dw = dst
+    fx, fy = float(x), float(y)
+    if dk == CUBE:
+        s = 2.0 * to_uv_coord(fx, dw, drx) - 1.0
+        t = 2.0 * to_uv_coord(fy, dh, dry) - 1.0
+        inv = 1.0 / math.sqrt(1.0 + s * s + t * t)
+        cx = (CUBE_AXIS[face, 0] + s * CUBE_S[face, 0] + t * CUBE_T[face, 0]) * inv
+        cy = (CUBE_AXIS[face, 1] + s * CUBE_S[face, 1] + t * CUBE_T[face, 1]) * inv
+        cz = (CUBE_AXIS[face, 2] + s * CUBE_S[face, 2] + t * CUBE_T[face, 2]) * inv
+        ks = inv * 2.0 / (max(dw - 1, 1) if drx == 1 else dw)
+        kt = inv * 2.0 / (max(dh - 1, 1) if dry == 1 else dh)
+        a, b = s * inv, t * inv
+        return (
+            cx, cy, cz,
+            ks * (CUBE_S[face, 0] - cx * a), ks * (CUBE_S[face, 1] - cy * a),
+            ks * (CUBE_S[face, 2] - cz * a),
+            kt * (CUBE_T[face, 0] - cx * b), kt * (CUBE_T[face, 1] - cy * b),
+            kt * (CUBE_T[face, 2] - cz * b),
+        )  # fmt: skip
+    cx, cy, cz, _ = direction_at(dk, db, drx, dry, dh, dw, face, fx, fy)
+    st = math.sqrt(cx * cx + cz * cz)
+    if dk == LATLONG and st > 1e-9:
+        ex, ey, ez, gx, gy, gz = _latlong_edges(drx, dry, dh, dw, cx, cy, cz, st)
+        return cx, cy, cz, ex, ey, ez, gx, gy, gz
+    ex, ey, ez = _edge(dk, db, drx, dry, dh, dw, face, fx, fy, 0.5, 0.0)
+    gx, gy, gz = _edge(dk, db, drx, dry, dh, dw, face, fx, fy, 0.0, 0.5)
+    return cx, cy, cz, ex, ey, ez, gx, gy, gz
+
+
+@nb.njit(cache=True, inline="always")
+def _box_weights(p, w):
+    """The overlaps of the box ``[p - w / 2, p + w / 2]`` (``w = max(width, 1)``,
+    at most 2) with texels ``i0, i0 + 1, i0 + 2`` (texel ``i`` centred at
+    ``i``), as fractions of the box, and ``i0``.  A width up to 1 is the
+    bilinear tap's tent (magnification stays bilinear)."""
+    w = min(max(w, 1.0), AREA_MAX)
+    lo = p + 0.5 - 0.5 * w
+    i0 = math.floor(lo)
+    hi = lo + w
+    inv = 1.0 / w
+    w0 = (min(i0 + 1.0, hi) - lo) * inv
+    w1 = (min(i0 + 2.0, hi) - i0 - 1.0) * inv
+    w2 = max(hi - i0 - 2.0, 0.0) * inv
+    return int(i0), w0, max(w1, 0.0), w2
+
+
+@nb.njit(cache=True, inline="always")
+def _area_texel(t, taps, values, mark, t0, out, hit, acc):
+    """Output texel ``t`` of :func:`stream_texels` as one area-weighted tap: the
+    mean of level 0 (the source's texels, constant over each) over the box
+    of :func:`area_axes` centred on the texel's centre.
+
+    Derivation: with ``L`` constant over each source texel, ``(1 / |B|) ∫_B L``
+    over a box ``B = X x Y`` is ``Σ_ij (|X ∩ x_i| / |X|) (|Y ∩ y_j| / |Y|)
+    L_ij``: separable overlap weights, three texels an axis for widths up to
+    2.  A lat-long's texels in a row share one solid angle, and over a box
+    two texels tall the change of ``sin θ`` between rows is second order, so
+    this is the footprint's area mean to that order (bench/README.md,
+    "Scale", for its error against the exact integral).  Corners of weight 0
+    are not read (a non-finite texel there reads nothing).
+    """
+    src, dst, m, lw, lh, offsets = taps
+    dh, dw = dst[5], dst[6]
+    g = t0 + t
+    face, y, x = g // (dh * dw), (g // dw) % dh, g % dw
+    px, py, wx, wy, _ = area_axes(src, dst, m, face, x, y)
+    ix, x0, x1, x2 = _box_weights(px, wx)
+    iy, y0, y1, y2 = _box_weights(py, wy)
+    pitch = lw[0] + 2
+    base = offsets[0] + (iy + 1) * pitch + ix + 1
+    # the first two weights of an axis are positive (the box is at least one
+    # texel wide); the third may be 0, and is then not read
+    nc, nr = 3 if x2 > 0.0 else 2, 3 if y2 > 0.0 else 2
+    for c in range(acc.size):
+        acc[c] = 0.0
+    for r in range(nr):
+        wr = y0 if r == 0 else (y1 if r == 1 else y2)
+        p = base + r * pitch
+        for c in range(acc.size):
+            v = x0 * values[p, c] + x1 * values[p + 1, c]
+            if nc == 3:
+                v += x2 * values[p + 2, c]
+            acc[c] += wr * v
+    h = False
+    if mark.size:
+        for r in range(nr):
+            p = base + r * pitch
+            for k in range(nc):
+                h = h or mark[p + k] != 0
+    hit[t] = h
     for c in range(acc.size):
         out[t, c] = acc[c]
 
