@@ -848,7 +848,8 @@ def stream(
     kept, damaged, fresh, entry = None, None, None, None
     if rip.tab.shape[0] and n_tex >= plancache.MIN_TEXELS and plancache.cache_dir() is not None:
         entry = streamgrids.name(src, src_shape, dst, dst_shape, _key(b.m), b.kmax, _NMAX, _SLACK,
-                                 ks.ASPECT, RIP_BAND, ks.AREA_MAX, ks.AREA_SHEAR)  # fmt: skip
+                                 ks.ASPECT, RIP_BAND, ks.AREA_MAX, ks.AREA_SHEAR,
+                                 ks.AFFINE_ROWS, ks.AFFINE_TOL)  # fmt: skip
         # the grids of a conversion as big as a plan worth keeping, kept between calls
         kept, damaged = streamgrids.load(entry, n_tex, b.nlev, rip.tab.shape[1])
         fresh = streamgrids.Grids(n_tex) if kept is None else None
@@ -862,9 +863,7 @@ def stream(
             else:
                 lev, nx, ny, cnt, grids = _stream_counts(b, t0, area, rip)
             if fresh is not None:
-                on = grids.a > 0
-                fresh.put(t0, lev, np.where(on, grids.kx * grids.ky, cnt), grids.a,
-                          np.where(on, grids.kx, nx), np.where(on, grids.ky, ny))  # fmt: skip
+                fresh.put(t0, lev, nx, ny, cnt, grids)
             pyr.build(int((lev + _halvings(grids.a))[cnt > 0].max(initial=0)))
             rip.build(pyr.values, lev, grids.a)
             hit = np.zeros(t1 - t0, np.uint8)
@@ -942,21 +941,17 @@ def _plan_taps_where_bright(b, t0, area, taps, pyr, hit, grids, part):
 
 def _halvings(a: np.ndarray) -> np.ndarray:
     """The column halvings of texels whose ``Rips.a`` is ``a``: 0 for one area-weighted
-    tap (:data:`kernels.stream.AREA`), which reads level 0."""
-    return np.where(a == ks.AREA, 0, a)
+    tap (:data:`kernels.stream.AREA`, level 0) and for samples placed by the
+    footprint's axes (:data:`kernels.stream.AFFINE`, the plan's level)."""
+    return np.where((a == ks.AREA) | (a == ks.AFFINE), 0, a)
 
 
 def _kept_counts(kept: dict, t0: int, t1: int, rip: _Rips):
     """:func:`_stream_counts` of texels ``t0 : t1`` from grids kept between calls
     (:mod:`lightprobe.streamgrids`); ``nx, ny`` are 1 where a texel reads
-    column-halved levels (its plan grid is not kept)."""
-    lev, cnt, a, kx, ky = streamgrids.decode(kept, t0, t1)
-    grids = rip.grids(t1 - t0)
-    on = a > 0
-    grids.a[:] = a
-    grids.kx[on], grids.ky[on] = kx[on], ky[on]
-    nx, ny = np.where(on, 1, kx).astype(np.int32), np.where(on, 1, ky).astype(np.int32)
-    return lev.astype(np.int32), nx, ny, cnt.astype(np.int32), grids
+    column-halved levels or is placed otherwise (its plan grid is not kept)."""
+    lev, nx, ny, cnt, a, kx, ky = streamgrids.decode(kept, t0, t1)
+    return lev, nx, ny, cnt, ks.Rips(rip.values, rip.tab, a, kx, ky)
 
 
 class _Rips:

@@ -13,8 +13,10 @@ A texel's code is ``lev | a << 3 | (kx - 1) << 7 | (ky - 1) << 11``: its
 pyramid level (< 8), column halvings (< 16) and the grid it samples (at most
 16 x 16, the grid at level ``(lev + a, lev)`` where ``a > 0``); a texel that
 is one area-weighted tap (``a`` = :data:`kernels.stream.AREA`) is
-:data:`AREA_CODE`.  Texels outside that, or with no samples, are
-:data:`ESCAPE` and listed apart with their five numbers.
+:data:`AREA_CODE`, and one whose samples are placed by its footprint's axes
+(:data:`kernels.stream.AFFINE`) has bit 15 set and ``1`` for ``a``.  Texels
+outside that, or with no samples, are :data:`ESCAPE` and listed apart with
+their five numbers.
 """
 
 from __future__ import annotations
@@ -26,7 +28,9 @@ from pathlib import Path
 import numpy as np
 
 from . import plancache
-from .kernels.stream import AREA
+from .kernels import stream as ks
+from .kernels.stream import AFFINE, CODE_AREA, CODE_ESCAPE
+from .parallel import threads
 
 
 @functools.cache
@@ -37,9 +41,9 @@ def _code() -> str:
 
 
 #: The code of a texel listed apart.
-ESCAPE = np.uint16(0xFFFF)
+ESCAPE = np.uint16(CODE_ESCAPE)
 #: The code of a texel that is one area-weighted tap (the only other code with bit 15).
-AREA_CODE = np.uint16(0x8000)
+AREA_CODE = np.uint16(CODE_AREA)
 _ARRAYS = ("code", "xt", "xg")
 
 
@@ -50,20 +54,21 @@ class Grids:
         self.code = np.empty(n, np.uint16)
         self.xt, self.xg = [], []
 
-    def put(self, t0: int, lev, cnt, a, kx, ky) -> None:
-        """Texels ``t0 : t0 + lev.size``: their level, samples, halvings and grid."""
-        lev, a, kx, ky = (np.asarray(v, np.int64) for v in (lev, a, kx, ky))
-        ok = (lev < 8) & (a < 16) & (kx >= 1) & (kx <= 16) & (ky >= 1) & (ky <= 16)
-        ok &= (cnt == kx * ky) & (cnt > 0)
-        code = lev | a << 3 | (kx - 1) << 7 | (ky - 1) << 11
-        area = a == AREA
-        code = np.where(area, AREA_CODE, np.where(ok, code, ESCAPE))
-        ok |= area
-        self.code[t0 : t0 + lev.size] = code
-        bad = np.flatnonzero(~ok)
+    def put(self, t0: int, lev, nx, ny, cnt, rips) -> None:
+        """Texels ``t0 : t0 + lev.size``: their level, plan grid and samples
+        (:func:`kernels.stream.stream_counts`) and :class:`kernels.stream.Rips`."""
+        n = lev.size
+        code = self.code[t0 : t0 + n]
+        threads(ks.grid_codes, n, lev, nx, ny, cnt, rips.a, rips.kx, rips.ky, code, grain=4096)
+        bad = np.flatnonzero(code == ESCAPE)
         if bad.size:
+            a = rips.a[bad].astype(np.int64)
+            on = a > 0
+            gx = np.where(on, rips.kx[bad], nx[bad]).astype(np.int64)
+            gy = np.where(on, rips.ky[bad], ny[bad]).astype(np.int64)
+            c = np.where(on, gx * gy, cnt[bad])
             self.xt.append(t0 + bad)
-            self.xg.append(np.stack([lev[bad], cnt[bad], a[bad], kx[bad], ky[bad]], axis=1))
+            self.xg.append(np.stack([lev[bad].astype(np.int64), c, a, gx, gy], axis=1))
 
     def arrays(self) -> dict:
         xt = np.concatenate(self.xt) if self.xt else np.zeros(0, np.int64)
@@ -97,14 +102,16 @@ def load(entry: str, n: int, nlev: int, halvings: int):
         ok = bool(np.all(np.diff(xt) > 0) and xt[0] >= 0 and xt[-1] < n)
         ok = ok and bool(np.all(code[xt] == ESCAPE)) and np.count_nonzero(code == ESCAPE) == xt.size
         lev, cnt, a, kx, ky = xg.T
-        ok = ok and bool(np.all((lev >= 0) & (lev < nlev) & (a >= 0) & (a < top)))
+        a_ok = (a >= 0) & (a < top) | (a == AFFINE)
+        ok = ok and bool(np.all((lev >= 0) & (lev < nlev) & a_ok))
         ok = ok and bool(np.all((kx >= 1) & (ky >= 1) & (cnt >= 0)))
     elif ok:
         ok = not np.any(code == ESCAPE)
     if ok:
         c = code[code != ESCAPE].astype(np.int64)
         ok = bool(np.all((c & 7) < nlev) and np.all(((c >> 3) & 15) < top))
-        ok = ok and not np.any((c >= 0x8000) & (c != AREA_CODE))
+        odd = (c >= 0x8000) & (c != AREA_CODE) & (((c >> 3) & 15) != 1)
+        ok = ok and not np.any(odd)
     if not ok:
         where = plancache.cache_dir() / entry
         return None, plancache.Damaged(f"{where} does not hold this conversion's sample grids")
@@ -112,20 +119,21 @@ def load(entry: str, n: int, nlev: int, halvings: int):
 
 
 def decode(got: dict, t0: int, t1: int):
-    """``(lev, cnt, a, kx, ky)`` of texels ``t0 : t1`` of :func:`load`'s grids."""
-    c = got["code"][t0:t1].astype(np.int32)
-    lev, a = c & 7, (c >> 3) & 15
-    kx, ky = ((c >> 7) & 15) + 1, ((c >> 11) & 15) + 1
-    area = c == AREA_CODE
-    a[area], kx[area], ky[area] = AREA, 1, 1
-    cnt = kx * ky
+    """``(lev, nx, ny, cnt, a, kx, ky)`` of texels ``t0 : t1`` of :func:`load`'s grids,
+    int32 (``a`` uint8), as :func:`kernels.stream.stream_counts` gives them."""
+    n = t1 - t0
+    lev, nx, ny, cnt, kx, ky = (np.empty(n, np.int32) for _ in range(6))
+    a = np.empty(n, np.uint8)
+    threads(ks.grid_decode, n, got["code"][t0:t1], lev, nx, ny, cnt, a, kx, ky, grain=4096)
     xt = got["xt"]
     lo, hi = np.searchsorted(xt, [t0, t1])
     if hi > lo:
         i = xt[lo:hi] - t0
         g = got["xg"][lo:hi]
         lev[i], cnt[i], a[i], kx[i], ky[i] = g.T
-    return lev, cnt, a, kx, ky
+        on = a[i] > 0
+        nx[i], ny[i] = np.where(on, 1, kx[i]), np.where(on, 1, ky[i])
+    return lev, nx, ny, cnt, a, kx, ky
 
 
 def store(entry: str, grids: Grids, damaged: plancache.Damaged | None = None) -> None:

@@ -72,6 +72,13 @@ AREA_MAX = 1.5
 AREA_SHEAR = 1.3
 #: ``Rips.a`` of a texel that is one area-weighted tap.
 AREA = 255
+#: ``Rips.a`` of a texel whose plan grid's samples are placed by its footprint's
+#: axes from its centre (:func:`_affine_texel`).
+AFFINE = 254
+#: Rows between an affine texel's footprint and a pole, at least.
+AFFINE_ROWS = 2.0
+#: Texels an affine texel's curvature term may reach (:func:`affine_ok`).
+AFFINE_TOL = 0.02
 
 
 #: ``atan(t) / t`` on ``0 <= t <= tan(π/8)`` as a polynomial in ``t²``
@@ -159,6 +166,10 @@ def stream_counts(lo, hi, src, dst, m, t0, dst_area, grid_args, lev, nx, ny, cnt
         lev[t], nx[t], ny[t], cnt[t] = lv, kx, ky, n
         if use:
             _rip_grid(rips, t, lv, axes, slack, nmax)
+            if rips.a[t] == 0 and n > 1:
+                px, py, a0, b0, a1, b1 = source_axes(src, dst, m, face, x, y)
+                if affine_ok(src, px, py, a0, b0, a1, b1):
+                    rips.a[t], rips.kx[t], rips.ky[t] = AFFINE, kx, ky
 
 
 @nb.njit(cache=True, inline="always")
@@ -267,6 +278,9 @@ def stream_texels(lo, hi, taps, pyramid, t0, lev, nx, ny, cnt, out, hit, rips):
                 if rips.a.size and rips.a[t] == AREA:
                     _area_texel(t, taps, values, mark, t0, out, hit, acc)
                     continue
+                if rips.a.size and rips.a[t] == AFFINE:
+                    _affine_texel(t, taps, values, mark, t0, lev, rips, out, hit, acc)
+                    continue
                 if rips.a.size and rips.a[t] > 0:
                     _rip_texel(t, taps, rips, mark, t0, lev, out, hit, acc)
                     continue
@@ -354,6 +368,20 @@ def area_axes(src, dst, m, face, x, y):
     box is not one tap: a box of the same moments misses its shape, and its
     plan grid is closer to the area integral).
     """
+    px, py, a0, b0, a1, b1 = source_axes(src, dst, m, face, x, y)
+    wx, wy = math.sqrt(a0 * a0 + a1 * a1), math.sqrt(b0 * b0 + b1 * b1)
+    ok = wx <= AREA_MAX and wy <= AREA_MAX
+    ok = ok and max(abs(a0) + abs(a1), 1.0) <= AREA_SHEAR * max(wx, 1.0)
+    ok = ok and max(abs(b0) + abs(b1), 1.0) <= AREA_SHEAR * max(wy, 1.0)
+    return px, py, wx, wy, ok
+
+
+@nb.njit(cache=True, inline="always")
+def source_axes(src, dst, m, face, x, y):
+    """The centre ``(px, py)`` of output texel ``(face, x, y)`` in level-0 texels of
+    a lat-long source and its edge vectors there, ``(a0, b0)`` along the
+    output's x and ``(a1, b1)`` along its y, in source texels (columns, rows):
+    ``(px, py, a0, b0, a1, b1)``, infinite on a pole (see :func:`area_axes`)."""
     sk, sb, srx, sry, _, sh, sw = src
     cx, cy, cz, ex, ey, ez, fx, fy, fz = _texel_frame(dst, face, x, y)
     qx, qy, qz = rotate(m, cx, cy, cz)
@@ -362,8 +390,8 @@ def area_axes(src, dst, m, face, x, y):
     u, v = latlong_uv(qx, qy, qz)
     px, py = to_index(u, sw, srx), to_index(v, sh, sry)
     s2 = qx * qx + qz * qz
-    if s2 < 1e-18:  # on a pole: not one tap
-        return px, py, math.inf, math.inf, False
+    if s2 < 1e-18:  # on a pole
+        return px, py, math.inf, math.inf, math.inf, math.inf
     s = math.sqrt(s2)
     kx = (max(sw - 1, 1) if srx == 1 else sw) / (2.0 * math.pi * s2)
     ky = (max(sh - 1, 1) if sry == 1 else sh) / (math.pi * (s2 + qy * qy))
@@ -371,11 +399,25 @@ def area_axes(src, dst, m, face, x, y):
     a1 = kx * (qx * tyz - qz * tyx)
     b0 = ky * (qy * (qx * txx + qz * txz) / s - s * txy)
     b1 = ky * (qy * (qx * tyx + qz * tyz) / s - s * tyy)
-    wx, wy = math.sqrt(a0 * a0 + a1 * a1), math.sqrt(b0 * b0 + b1 * b1)
-    ok = wx <= AREA_MAX and wy <= AREA_MAX
-    ok = ok and max(abs(a0) + abs(a1), 1.0) <= AREA_SHEAR * max(wx, 1.0)
-    ok = ok and max(abs(b0) + abs(b1), 1.0) <= AREA_SHEAR * max(wy, 1.0)
-    return px, py, wx, wy, ok
+    return px, py, a0, b0, a1, b1
+
+
+@nb.njit(cache=True, inline="always")
+def affine_ok(src, px, py, a0, b0, a1, b1):
+    """Whether the samples of a texel centred at ``(px, py)`` with edge vectors
+    ``(a0, b0), (a1, b1)`` (:func:`source_axes`) may be placed by those axes
+    (:func:`_affine_texel`): a centre-rule lat-long, a footprint that stays
+    :data:`AFFINE_ROWS` rows from both poles, and a curvature term ``(e_x +
+    e_y)² / (H sin θ)`` (its extents ``e`` in texels, ``θ`` at its row
+    nearest a pole) within :data:`AFFINE_TOL` texels."""
+    _, _, srx, sry, _, sh, _ = src
+    ey = 0.5 * (abs(b0) + abs(b1))
+    ex = 0.5 * (abs(a0) + abs(a1))
+    near = min(py - ey, sh - 1.0 - py - ey)
+    if srx != 0 or sry != 0 or near < AFFINE_ROWS:
+        return False
+    e = 2.0 * (ex + ey)
+    return e * e <= AFFINE_TOL * sh * math.sin(math.pi * (near + 0.5) / sh)
 
 
 @nb.njit(cache=True, inline="always")
@@ -482,6 +524,54 @@ def _area_texel(t, taps, values, mark, t0, out, hit, acc):
     hit[t] = h
     for c in range(acc.size):
         out[t, c] = acc[c]
+
+
+@nb.njit(cache=True, inline="always")
+def _affine_texel(t, taps, values, mark, t0, lev, rips, out, hit, acc):
+    """Output texel ``t`` of :func:`stream_texels` on its plan grid ``rips.kx x
+    rips.ky`` at level ``lev[t]``, its samples placed by the footprint's axes
+    (:func:`source_axes`): sample ``(i, j)`` at ``p + o_x (a0, b0) + o_y (a1,
+    b1)`` with ``o = (i + ½) / k - ½``, where the plan maps each sample's
+    direction.  The difference is the map's curvature over the footprint:
+    second order in its size over the distance to a pole
+    (:func:`affine_ok`), ``~ e² / (8 sin θ H)`` texels for a footprint
+    ``e`` texels wide (bench/README.md, "Scale", for the measured error).
+    A lat-long's columns wrap round; every texel is valid."""
+    src, dst, m, lw, lh, offsets = taps
+    sw = src[6]
+    dh, dw = dst[5], dst[6]
+    g = t0 + t
+    face, y, x = g // (dh * dw), (g // dw) % dh, g % dw
+    px, py, a0, b0, a1, b1 = source_axes(src, dst, m, face, x, y)
+    kx, ky, lv = rips.kx[t], rips.ky[t], lev[t]
+    lwl, lhl, off = lw[lv], lh[lv], offsets[lv]
+    for c in range(acc.size):
+        acc[c] = 0.0
+    h = False
+    for j in range(ky):
+        oy = (j + 0.5) / ky - 0.5
+        for i in range(kx):
+            ox = (i + 0.5) / kx - 0.5
+            qx = px + ox * a0 + oy * a1
+            qy = py + ox * b0 + oy * b1
+            if qx < -0.5:
+                qx += sw
+            elif qx >= sw - 0.5:
+                qx -= sw
+            b, s, gx, gy = level_texel(0, qx, qy, lv, lwl, lhl, off)
+            w0 = (1.0 - gx) * (1.0 - gy)
+            w1 = gx * (1.0 - gy)
+            w2 = (1.0 - gx) * gy
+            w3 = gx * gy
+            for c in range(acc.size):
+                v = w0 * values[b, c] + w1 * values[b + 1, c]
+                acc[c] += v + w2 * values[b + s, c] + w3 * values[b + s + 1, c]
+            if mark.size and not h:
+                h = mark[b] != 0 or mark[b + 1] != 0 or mark[b + s] != 0 or mark[b + s + 1] != 0
+    hit[t] = h
+    inv = 1.0 / (kx * ky)
+    for c in range(acc.size):
+        out[t, c] = acc[c] * inv
 
 
 @nb.njit(cache=True, inline="always")
@@ -627,3 +717,47 @@ def mark_downsample(lo, hi, mark, area, src_off, src_h, src_w, dst_off, dst_h, d
                     if area[s] > 0.0 and mark[s]:
                         v = 1
             mark[d] = v
+
+
+#: :mod:`lightprobe.streamgrids`' code of a texel listed apart, and of one area tap.
+CODE_ESCAPE, CODE_AREA = 0xFFFF, 0x8000
+
+
+@nb.njit(cache=True, nogil=True, _nrt=False)
+def grid_codes(lo, hi, lev, nx, ny, cnt, a, kx, ky, code):
+    """:mod:`lightprobe.streamgrids`' codes of texels ``lo:hi`` of a tile from
+    :func:`stream_counts`' ``lev, nx, ny, cnt`` and :class:`Rips`' ``a, kx, ky``
+    (the grid a texel samples: ``kx, ky`` where ``a > 0``, else ``nx, ny``):
+    ``lev | a << 3 | (kx - 1) << 7 | (ky - 1) << 11``, :data:`CODE_AREA` for an
+    area tap, bit 15 and ``a = 1`` for :data:`AFFINE`, :data:`CODE_ESCAPE`
+    where a number does not fit (listed apart by the caller)."""
+    for t in range(lo, hi):
+        h = np.int64(a[t])
+        if h == AREA:
+            code[t] = CODE_AREA
+            continue
+        gx, gy = (np.int64(kx[t]), np.int64(ky[t])) if h > 0 else (np.int64(nx[t]), np.int64(ny[t]))
+        n = gx * gy if h > 0 else np.int64(cnt[t])
+        ok = lev[t] < 8 and 1 <= gx <= 16 and 1 <= gy <= 16 and n == gx * gy and n > 0
+        ok = ok and (h == AFFINE or h < 16)
+        c = (0x8008 if h == AFFINE else h << 3) | np.int64(lev[t]) | (gx - 1) << 7 | (gy - 1) << 11
+        code[t] = c if ok else CODE_ESCAPE
+
+
+@nb.njit(cache=True, nogil=True, _nrt=False)
+def grid_decode(lo, hi, code, lev, nx, ny, cnt, a, kx, ky):
+    """:func:`grid_codes` undone for texels ``lo:hi`` (``nx, ny`` are 1 where
+    ``a > 0``; a :data:`CODE_ESCAPE` texel is left for the caller)."""
+    for t in range(lo, hi):
+        c = np.int32(code[t])
+        if c == CODE_ESCAPE:
+            continue
+        h = (c >> 3) & 15
+        gx, gy = ((c >> 7) & 15) + 1, ((c >> 11) & 15) + 1
+        if c == CODE_AREA:
+            h = AREA
+        elif c >= 0x8000:
+            h = AFFINE
+        lev[t], cnt[t], a[t] = c & 7, gx * gy, h
+        kx[t], ky[t] = gx, gy
+        nx[t], ny[t] = (1, 1) if h > 0 else (gx, gy)
