@@ -2,6 +2,7 @@
 """The biggest maps: 4k, 8k, 16k and 24k lat-longs to cube maps, beside py360convert.
 
     python bench/scale.py [--quick] [--sizes 4k,8k,16k,24k] [--rounds N] [--repeats N]
+                          [--in-process]
     python bench/scale.py --operators [--sizes ...] [--repeats N]
 
 Inputs are lat-longs of width 4096, 8192, 16384 and 24576, generated once
@@ -29,7 +30,8 @@ as a big map is (``"stream"``: column-halved levels at the poles), one
 process each in the same run, wall and CPU seconds of the first call and
 the median of ``--repeats`` more (which read the kept sample grids).
 
-Cells are medians over the rounds; ratios are py360convert / lightprobe.
+``--in-process`` skips the whole-process runs.  Cells are medians over the
+rounds; ratios are py360convert / lightprobe.
 Results go in bench/README.md, "Scale".
 """
 
@@ -229,7 +231,7 @@ def in_process(tool: str, src: Path, size: int, repeats: int, environ: dict) -> 
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def run_case(name: str, rounds: int, repeats: int) -> dict:
+def run_case(name: str, rounds: int, repeats: int, whole_process: bool = True) -> dict:
     width, size = CASES[name]
     src = make_input(width)
     cells: dict[str, list] = {}
@@ -244,11 +246,12 @@ def run_case(name: str, rounds: int, repeats: int) -> dict:
             e["LIGHTPROBE_CACHE"] = str(Path(tmp) / f"plans{r}")  # first: an empty cache
             lp = [sys.executable, "-m", "lightprobe", "convert", str(src), str(out)]
             lp += ["--to", "cube", "--size", str(size)]
-            cells.setdefault("lp first", []).append(said("lp first", timed(lp, e)))
-            # again: the plan (or, streamed, the sample grids) from the cache the first left
-            cells.setdefault("lp again", []).append(said("lp again", timed(lp, e)))
-            p3 = [sys.executable, "-c", P360_SCRIPT, str(src), str(out), str(size)]
-            cells.setdefault("p360", []).append(said("p360", timed(p3, e)))
+            if whole_process:
+                cells.setdefault("lp first", []).append(said("lp first", timed(lp, e)))
+                # again: the plan (or, streamed, the sample grids) from the cache the first left
+                cells.setdefault("lp again", []).append(said("lp again", timed(lp, e)))
+                p3 = [sys.executable, "-c", P360_SCRIPT, str(src), str(out), str(size)]
+                cells.setdefault("p360", []).append(said("p360", timed(p3, e)))
             e["LIGHTPROBE_CACHE"] = str(Path(tmp) / f"inproc{r}")
             lp_in = in_process("lightprobe", src, size, repeats, e)
             cells.setdefault("lp in", []).append(said("lp in", lp_in))
@@ -280,9 +283,11 @@ def table(name: str, r: dict) -> str:
         "| | lightprobe | py360convert cv2 | ratio p360 / lp |",
         "|---|---:|---:|---:|",
     ]
-    p_wall, p_rss = r["p360"]
+    p_wall, p_rss = r.get("p360", (None, None))
     again = "whole process, again" + (" (streamed: grids cached)" if r["tiled"] else "")
     for key, label in (("lp first", "whole process, first"), ("lp again", again)):
+        if key not in r:
+            continue
         w, m = r[key]
         lines.append(
             f"| {label}: s / peak GB | {w:.1f} / {m / gb:.2f} | {p_wall:.1f} / {p_rss / gb:.2f} "
@@ -294,10 +299,11 @@ def table(name: str, r: dict) -> str:
     if la is not None and pa is not None:
         lines.append(f"| in process, repeated: s | {la:.2f} | {pa:.2f} | {pa / la:.2f} |")
     lines.append(f"| in process, peak GB | {lm / gb:.2f} | {pm / gb:.2f} | |")
-    lines.append(
-        f"| peak / (input + output), whole process first | {r['lp first'][1] / r['bytes']:.2f} "
-        f"| {p_rss / r['bytes']:.2f} | |"
-    )
+    if "lp first" in r:
+        lines.append(
+            f"| peak / (input + output), whole process first | {r['lp first'][1] / r['bytes']:.2f} "
+            f"| {p_rss / r['bytes']:.2f} | |"
+        )
     return "\n".join(lines)
 
 
@@ -316,6 +322,9 @@ def main() -> None:
     ap.add_argument(
         "--operators", action="store_true", help="in process: streamed with and without rips"
     )
+    ap.add_argument(
+        "--in-process", action="store_true", help="the in-process runs only (no whole process)"
+    )
     a = ap.parse_args()
     names = a.sizes.split(",") if a.sizes else (["4k", "8k"] if a.quick else list(CASES)[1:])
     bad = [n for n in names if n not in CASES]
@@ -329,7 +338,7 @@ def main() -> None:
         print(operator_table(names, a.repeats), flush=True)
         return
     for name in names:
-        print(table(name, run_case(name, a.rounds, a.repeats)), flush=True)
+        print(table(name, run_case(name, a.rounds, a.repeats, not a.in_process)), flush=True)
         print()
 
 

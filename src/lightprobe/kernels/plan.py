@@ -205,6 +205,19 @@ def sample_counts(
 
 
 @nb.njit(cache=True, inline="always")
+def axes_grid(src, a0, b0, a1, b1, kmax, nmax, slack, nlev):
+    """:func:`texel_grid`'s level and grid ``(lv, kx, ky)`` of a footprint with
+    edge vectors ``(a0, b0), (a1, b1)`` in source texels (before a rim's)."""
+    len_x, len_y, minor = footprint_extent(src, a0, b0, a1, b1)
+    lv = max(math.log2(minor / kmax), 0.5 * math.log2(len_x * len_y / nmax))
+    lv = min(max(math.ceil(lv - 1e-9), 0.0), nlev - 1.0)
+    scale = 2.0**lv
+    kx = int(min(max(math.ceil(len_x / scale - slack), 1.0), nmax))
+    ky = int(min(max(math.ceil(len_y / scale - slack), 1.0), nmax))
+    return int(lv), kx, ky
+
+
+@nb.njit(cache=True, inline="always")
 def texel_grid(src, dst, m, g, rim_min, kmax, nmax, slack, nlev, closed=False):
     """Level, sample grid ``kx x ky`` and number of valid samples of output
     texel ``g`` (of positive solid angle), and its footprint's edge vectors
@@ -220,12 +233,7 @@ def texel_grid(src, dst, m, g, rim_min, kmax, nmax, slack, nlev, closed=False):
     has_rim = dk == SPHERE or dk == ANGULAR or dk == PARABOLOID
     face, y, x = g // (dh * dw), (g // dw) % dh, g % dw
     axes = footprint_axes(src, dst, m, face, float(x), float(y), closed)
-    len_x, len_y, minor = footprint_extent(src, axes[0], axes[1], axes[2], axes[3])
-    lv = max(math.log2(minor / kmax), 0.5 * math.log2(len_x * len_y / nmax))
-    lv = min(max(math.ceil(lv - 1e-9), 0.0), nlev - 1.0)
-    scale = 2.0**lv
-    kx = int(min(max(math.ceil(len_x / scale - slack), 1.0), nmax))
-    ky = int(min(max(math.ceil(len_y / scale - slack), 1.0), nmax))
+    lv, kx, ky = axes_grid(src, axes[0], axes[1], axes[2], axes[3], kmax, nmax, slack, nlev)
     if not direction_at(dk, db, drx, dry, dh, dw, face, float(x), float(y))[3]:
         kx, ky = max(kx, rim_min), max(ky, rim_min)  # the rim crosses it
     if not has_rim:
@@ -237,7 +245,7 @@ def texel_grid(src, dst, m, g, rim_min, kmax, nmax, slack, nlev, closed=False):
                 sx = x - 0.5 + (i + 0.5) / kx
                 sy = y - 0.5 + (j + 0.5) / ky
                 n += direction_at(dk, db, drx, dry, dh, dw, face, sx, sy)[3]
-    return int(lv), kx, ky, max(n, 1), axes  # none inside the disc: one sample nearest inside
+    return lv, kx, ky, max(n, 1), axes  # none inside the disc: one sample nearest inside
 
 
 @nb.njit(cache=True)

@@ -22,6 +22,7 @@ import numpy as np
 from .plan import (
     _edge,
     _latlong_edges,
+    axes_grid,
     direction_at,
     inside_uv,
     level_texel,
@@ -156,20 +157,25 @@ def stream_counts(lo, hi, src, dst, m, t0, dst_area, grid_args, lev, nx, ny, cnt
         if dst_area[t] <= 0.0:
             continue
         g = t0 + t
-        if use:
-            face, y, x = g // (dh * dw), (g // dw) % dh, g % dw
-            if area_axes(src, dst, m, face, x, y)[4]:
-                lev[t], nx[t], ny[t], cnt[t] = 0, 1, 1, 1
-                rips.a[t], rips.kx[t], rips.ky[t] = AREA, 1, 1
-                continue
-        lv, kx, ky, n, axes = texel_grid(src, dst, m, g, rim_min, kmax, nmax, slack, nlev, use)
+        if not use:
+            lv, kx, ky, n, _ = texel_grid(src, dst, m, g, rim_min, kmax, nmax, slack, nlev)
+            lev[t], nx[t], ny[t], cnt[t] = lv, kx, ky, n
+            continue
+        face, y, x = g // (dh * dw), (g // dw) % dh, g % dw
+        px, py, a0, b0, a1, b1 = source_axes(src, dst, m, face, x, y)
+        if area_ok(a0, b0, a1, b1):
+            lev[t], nx[t], ny[t], cnt[t] = 0, 1, 1, 1
+            rips.a[t], rips.kx[t], rips.ky[t] = AREA, 1, 1
+            continue
+        if not math.isfinite(a0):  # on a pole: the plan's evaluations
+            lv, kx, ky, n, axes = texel_grid(src, dst, m, g, rim_min, kmax, nmax, slack, nlev, use)
+        else:
+            lv, kx, ky = axes_grid(src, a0, b0, a1, b1, kmax, nmax, slack, nlev)
+            n, axes = kx * ky, (a0, b0, a1, b1, px, py)
         lev[t], nx[t], ny[t], cnt[t] = lv, kx, ky, n
-        if use:
-            _rip_grid(rips, t, lv, axes, slack, nmax)
-            if rips.a[t] == 0 and n > 1:
-                px, py, a0, b0, a1, b1 = source_axes(src, dst, m, face, x, y)
-                if affine_ok(src, px, py, a0, b0, a1, b1):
-                    rips.a[t], rips.kx[t], rips.ky[t] = AFFINE, kx, ky
+        _rip_grid(rips, t, lv, axes, slack, nmax)
+        if rips.a[t] == 0 and n > 1 and affine_ok(src, px, py, a0, b0, a1, b1):
+            rips.a[t], rips.kx[t], rips.ky[t] = AFFINE, kx, ky
 
 
 @nb.njit(cache=True, inline="always")
@@ -370,10 +376,16 @@ def area_axes(src, dst, m, face, x, y):
     """
     px, py, a0, b0, a1, b1 = source_axes(src, dst, m, face, x, y)
     wx, wy = math.sqrt(a0 * a0 + a1 * a1), math.sqrt(b0 * b0 + b1 * b1)
+    return px, py, wx, wy, area_ok(a0, b0, a1, b1)
+
+
+@nb.njit(cache=True, inline="always")
+def area_ok(a0, b0, a1, b1):
+    """:func:`area_axes`' test of a footprint with edge vectors ``(a0, b0), (a1, b1)``."""
+    wx, wy = math.sqrt(a0 * a0 + a1 * a1), math.sqrt(b0 * b0 + b1 * b1)
     ok = wx <= AREA_MAX and wy <= AREA_MAX
     ok = ok and max(abs(a0) + abs(a1), 1.0) <= AREA_SHEAR * max(wx, 1.0)
-    ok = ok and max(abs(b0) + abs(b1), 1.0) <= AREA_SHEAR * max(wy, 1.0)
-    return px, py, wx, wy, ok
+    return ok and max(abs(b0) + abs(b1), 1.0) <= AREA_SHEAR * max(wy, 1.0)
 
 
 @nb.njit(cache=True, inline="always")
