@@ -107,10 +107,12 @@ def test_a_plan_over_the_cache_budget_is_streamed_and_never_stored(monkeypatch, 
     monkeypatch.undo()
     monkeypatch.setenv("LIGHTPROBE_CACHE", str(tmp_path))
     whole = rs.resample(x, sp, dp, shape)
-    # the poles' thin footprints read column-halved levels (test_stream_rips.py):
-    # near a sun there a few texels move energy by a few %, the total is the same
+    # the poles' thin footprints read column-halved levels (test_stream_rips.py)
+    # and most texels here (1.3x minified) are one area-weighted tap, sharper
+    # than the plan's grid (test_stream_area.py): near a sun a few texels move
+    # energy by a few %, the total is the same
     np.testing.assert_allclose(energy(out, dp), energy(whole, dp), rtol=2e-6)
-    assert np.abs(out - whole).mean() < 1e-3 * np.abs(whole).mean()
+    assert np.abs(out - whole).mean() < 1e-2 * np.abs(whole).mean()
     assert any(tmp_path.iterdir())  # under the budget: the whole plan, cached
 
 
