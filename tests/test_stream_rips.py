@@ -56,14 +56,19 @@ def _area_truth(src, n, m=None, k=24):
     return out
 
 
-def _halvings(src_shape, n, m=None):
-    """Per output texel: the plan's samples, the column halvings and the samples there."""
+def _halvings(src_shape, n, m=None, same=False):
+    """Per output texel: the plan's samples, the column halvings and the samples
+    there (and with ``same``, whether its level and grid are the plan's)."""
     shape = CUBE.shape(n)
     b = rs._builder(LL, src_shape, CUBE, shape, np.eye(3) if m is None else m, rs.KMAX)
     rip = rs._Rips(rs.source_layout(LL, src_shape, b.nlev), 3, True)
     area = np.ascontiguousarray(CUBE.solid_angles(shape).ravel())
-    _, _, _, cnt, g = rs._stream_counts(b, 0, area, rip)
-    return cnt, g.a, g.kx.astype(np.int64) * g.ky
+    lev, nx, ny, cnt, g = rs._stream_counts(b, 0, area, rip)
+    got = (cnt, g.a, g.kx.astype(np.int64) * g.ky)
+    if not same:
+        return got
+    plan = rs._sample_counts(b, 0, area)
+    return (*got, (lev == plan[0]) & (nx == plan[1]) & (ny == plan[2]))
 
 
 @pytest.mark.parametrize("h,n,rot", [(128, 32, None), (256, 32, (20.0, 35.0, 10.0))])
@@ -78,7 +83,7 @@ def test_halved_levels_keep_the_area_filter_s_accuracy(h, n, rot):
     one_tap = rs.sample(x, LL, d if m is None else d @ np.asarray(m).T)  # py360convert's kind
     err = {k: np.abs(v - truth).mean((1, 2, 3)) / truth.mean() for k, v in
            (("rips", out), ("plan", plan), ("tap", one_tap))}  # fmt: skip
-    cnt, a, rip_n = _halvings(x.shape[:3], n, m)
+    cnt, a, rip_n, same = _halvings(x.shape[:3], n, m, same=True)
     on = a > 0
     assert on.sum() >= 50  # the poles' texels read halved levels...
     assert rip_n[on].sum() * 3 < cnt[on].sum()  # ...with a third of the samples or fewer
@@ -86,9 +91,14 @@ def test_halved_levels_keep_the_area_filter_s_accuracy(h, n, rot):
     # than one bilinear tap a texel
     assert np.all(err["rips"] <= 1.05 * err["plan"] + 1e-5), err
     assert np.all(err["tap"] > 5 * err["rips"]), err
-    # the texels that do not read halved levels are the plan's
+    # the texels that do not read halved levels (nor are one area tap or placed
+    # by their axes, test_stream_area.py) are the plan's, where their grid is:
+    # it is sized from the footprint in closed form, the plan's by differences
+    # of mapped directions, and a few texels on a grid size's threshold differ
     flat, ref = out.reshape(-1, 3), plan.reshape(-1, 3)
-    np.testing.assert_allclose(flat[~on], ref[~on], rtol=1e-6, atol=1e-6 * float(ref.max()))
+    assert np.mean(~same[~on]) < 2e-3
+    keep = ~on & same
+    np.testing.assert_allclose(flat[keep], ref[keep], rtol=1e-6, atol=1e-6 * float(ref.max()))
 
 
 def test_halved_levels_keep_a_polar_sun_s_energy():
