@@ -108,10 +108,8 @@ def fast_atan2(y, x):
     if big:
         t = (t - 1.0) / (t + 1.0)
     s = t * t
-    c = _ATAN
-    p = c[7]
-    for k in range(6, -1, -1):
-        p = p * s + c[k]
+    c0, c1, c2, c3, c4, c5, c6, c7 = _ATAN
+    p = ((((((c7 * s + c6) * s + c5) * s + c4) * s + c3) * s + c2) * s + c1) * s + c0
     r = t * p + (0.25 * math.pi if big else 0.0)
     if swap:
         r = 0.5 * math.pi - r
@@ -148,34 +146,42 @@ def stream_counts(lo, hi, src, dst, m, t0, dst_area, grid_args, lev, nx, ny, cnt
     halvings are used, the footprint's source axes are in closed form
     (:func:`~lightprobe.kernels.plan.footprint_axes`).
     """
-    rim_min, kmax, nmax, slack, nlev = grid_args
     use = rips.tab.shape[0] > 0  # column-halved levels: a lat-long source
     dh, dw = dst[5], dst[6]
+    fyx = _face_yx(t0 + lo, dh, dw)
     for t in range(lo, hi):
-        cnt[t] = 0
-        rips.a[t] = 0
-        if dst_area[t] <= 0.0:
-            continue
-        g = t0 + t
-        if not use:
-            lv, kx, ky, n, _ = texel_grid(src, dst, m, g, rim_min, kmax, nmax, slack, nlev)
-            lev[t], nx[t], ny[t], cnt[t] = lv, kx, ky, n
-            continue
-        face, y, x = g // (dh * dw), (g // dw) % dh, g % dw
-        px, py, a0, b0, a1, b1 = source_axes(src, dst, m, face, x, y)
-        if area_ok(a0, b0, a1, b1):
-            lev[t], nx[t], ny[t], cnt[t] = 0, 1, 1, 1
-            rips.a[t], rips.kx[t], rips.ky[t] = AREA, 1, 1
-            continue
-        if not math.isfinite(a0):  # on a pole: the plan's evaluations
-            lv, kx, ky, n, axes = texel_grid(src, dst, m, g, rim_min, kmax, nmax, slack, nlev, use)
-        else:
-            lv, kx, ky = axes_grid(src, a0, b0, a1, b1, kmax, nmax, slack, nlev)
-            n, axes = kx * ky, (a0, b0, a1, b1, px, py)
+        _count_texel(t, fyx, src, dst, m, t0, dst_area, grid_args, lev, nx, ny, cnt, rips, use)
+        fyx = _next_texel(fyx, dh, dw)
+
+
+@nb.njit(cache=True, inline="always")
+def _count_texel(t, fyx, src, dst, m, t0, dst_area, grid_args, lev, nx, ny, cnt, rips, use):
+    """:func:`stream_counts` of texel ``t`` (``fyx``: its face, row and column)."""
+    rim_min, kmax, nmax, slack, nlev = grid_args
+    cnt[t] = 0
+    rips.a[t] = 0
+    if dst_area[t] <= 0.0:
+        return
+    g = t0 + t
+    if not use:
+        lv, kx, ky, n, _ = texel_grid(src, dst, m, g, rim_min, kmax, nmax, slack, nlev)
         lev[t], nx[t], ny[t], cnt[t] = lv, kx, ky, n
-        _rip_grid(rips, t, lv, axes, slack, nmax)
-        if rips.a[t] == 0 and n > 1 and affine_ok(src, px, py, a0, b0, a1, b1):
-            rips.a[t], rips.kx[t], rips.ky[t] = AFFINE, kx, ky
+        return
+    face, y, x = fyx
+    px, py, a0, b0, a1, b1 = source_axes(src, dst, m, face, x, y)
+    if area_ok(a0, b0, a1, b1):
+        lev[t], nx[t], ny[t], cnt[t] = 0, 1, 1, 1
+        rips.a[t], rips.kx[t], rips.ky[t] = AREA, 1, 1
+        return
+    if not math.isfinite(a0):  # on a pole: the plan's evaluations
+        lv, kx, ky, n, axes = texel_grid(src, dst, m, g, rim_min, kmax, nmax, slack, nlev, use)
+    else:
+        lv, kx, ky = axes_grid(src, a0, b0, a1, b1, kmax, nmax, slack, nlev)
+        n, axes = kx * ky, (a0, b0, a1, b1, px, py)
+    lev[t], nx[t], ny[t], cnt[t] = lv, kx, ky, n
+    _rip_grid(rips, t, lv, axes, slack, nmax)
+    if rips.a[t] == 0 and n > 1 and affine_ok(src, px, py, a0, b0, a1, b1):
+        rips.a[t], rips.kx[t], rips.ky[t] = AFFINE, kx, ky
 
 
 @nb.njit(cache=True, inline="always")
@@ -278,39 +284,49 @@ def stream_texels(lo, hi, taps, pyramid, t0, lev, nx, ny, cnt, out, hit, rips):
     values, weight, all_valid, mark = pyramid
     acc = np.empty(values.shape[1])
     n_blocks = (cnt.size + BLOCK - 1) // BLOCK
+    dh, dw = taps[1][5], taps[1][6]
+    fast = rips.a.size > 0
     for chunk in range(lo, hi):
         for blk in range(chunk, n_blocks, CHUNKS):
-            for t in range(blk * BLOCK, min(cnt.size, (blk + 1) * BLOCK)):
-                if rips.a.size and rips.a[t] == AREA:
-                    _area_texel(t, taps, values, mark, t0, out, hit, acc)
-                    continue
-                if rips.a.size and rips.a[t] == AFFINE:
-                    _affine_texel(t, taps, values, mark, t0, lev, rips, out, hit, acc)
-                    continue
-                if rips.a.size and rips.a[t] > 0:
-                    _rip_texel(t, taps, rips, mark, t0, lev, out, hit, acc)
-                    continue
-                _texel(
-                    t,
-                    taps,
-                    values,
-                    weight,
-                    all_valid,
-                    mark,
-                    t0,
-                    lev,
-                    nx,
-                    ny,
-                    cnt,
-                    out,
-                    hit,
-                    acc,
-                    rips,
-                )
+            t_lo = blk * BLOCK
+            fyx = _face_yx(t0 + t_lo, dh, dw)
+            for t in range(t_lo, min(cnt.size, t_lo + BLOCK)):
+                h = rips.a[t] if fast else 0
+                if h == AREA:
+                    _area_texel(t, fyx, taps, values, mark, out, hit, acc)
+                elif h == AFFINE:
+                    _affine_texel(t, fyx, taps, values, mark, lev, rips, out, hit, acc)
+                elif h > 0:
+                    _rip_texel(t, fyx, taps, rips, mark, lev, out, hit, acc)
+                else:
+                    _texel(t, fyx, taps, values, weight, all_valid, mark, lev, nx, ny, cnt, out,
+                           hit, acc, rips)  # fmt: skip
+                fyx = _next_texel(fyx, dh, dw)
 
 
 @nb.njit(cache=True, inline="always")
-def _texel(t, taps, values, weight, all_valid, mark, t0, lev, nx, ny, cnt, out, hit, acc, rips):
+def _face_yx(g, dh, dw):
+    """``(face, y, x)`` of flat texel ``g`` of ``F`` faces ``dh x dw``."""
+    return g // (dh * dw), (g // dw) % dh, g % dw
+
+
+@nb.njit(cache=True, inline="always")
+def _next_texel(fyx, dh, dw):
+    """:func:`_face_yx` of the texel after ``fyx`` (no divisions: a texel's
+    three integer divisions cost more than its area tap's arithmetic)."""
+    face, y, x = fyx
+    x += 1
+    if x == dw:
+        x = 0
+        y += 1
+        if y == dh:
+            y = 0
+            face += 1
+    return face, y, x
+
+
+@nb.njit(cache=True, inline="always")
+def _texel(t, fyx, taps, values, weight, all_valid, mark, lev, nx, ny, cnt, out, hit, acc, rips):
     """Output texel ``t`` of :func:`stream_texels`."""
     src, dst, m, lw, lh, offsets = taps
     dk, db, drx, dry, _, dh, dw = dst
@@ -319,8 +335,7 @@ def _texel(t, taps, values, weight, all_valid, mark, t0, lev, nx, ny, cnt, out, 
     for c in range(acc.size):
         acc[c] = 0.0
     if cnt[t] > 0:
-        g = t0 + t
-        face, y, x = g // (dh * dw), (g // dw) % dh, g % dw
+        face, y, x = fyx
         kx, ky, lv = nx[t], ny[t], lev[t]
         level = (lv, lw[lv], lh[lv], offsets[lv])
         n_ok, k, h = 0, 0, False
@@ -381,11 +396,13 @@ def area_axes(src, dst, m, face, x, y):
 
 @nb.njit(cache=True, inline="always")
 def area_ok(a0, b0, a1, b1):
-    """:func:`area_axes`' test of a footprint with edge vectors ``(a0, b0), (a1, b1)``."""
-    wx, wy = math.sqrt(a0 * a0 + a1 * a1), math.sqrt(b0 * b0 + b1 * b1)
-    ok = wx <= AREA_MAX and wy <= AREA_MAX
-    ok = ok and max(abs(a0) + abs(a1), 1.0) <= AREA_SHEAR * max(wx, 1.0)
-    return ok and max(abs(b0) + abs(b1), 1.0) <= AREA_SHEAR * max(wy, 1.0)
+    """:func:`area_axes`' test of a footprint with edge vectors ``(a0, b0), (a1, b1)``
+    (in squares: no roots)."""
+    wx2, wy2 = a0 * a0 + a1 * a1, b0 * b0 + b1 * b1
+    ok = wx2 <= AREA_MAX * AREA_MAX and wy2 <= AREA_MAX * AREA_MAX
+    ex, ey = max(abs(a0) + abs(a1), 1.0), max(abs(b0) + abs(b1), 1.0)
+    shear2 = AREA_SHEAR * AREA_SHEAR
+    return ok and ex * ex <= shear2 * max(wx2, 1.0) and ey * ey <= shear2 * max(wy2, 1.0)
 
 
 @nb.njit(cache=True, inline="always")
@@ -409,8 +426,9 @@ def source_axes(src, dst, m, face, x, y):
     ky = (max(sh - 1, 1) if sry == 1 else sh) / (math.pi * (s2 + qy * qy))
     a0 = kx * (qx * txz - qz * txx)
     a1 = kx * (qx * tyz - qz * tyx)
-    b0 = ky * (qy * (qx * txx + qz * txz) / s - s * txy)
-    b1 = ky * (qy * (qx * tyx + qz * tyz) / s - s * tyy)
+    k = ky * qy / s
+    b0 = k * (qx * txx + qz * txz) - ky * s * txy
+    b1 = k * (qx * tyx + qz * tyz) - ky * s * tyy
     return px, py, a0, b0, a1, b1
 
 
@@ -491,7 +509,7 @@ def _box_weights(p, w):
 
 
 @nb.njit(cache=True, inline="always")
-def _area_texel(t, taps, values, mark, t0, out, hit, acc):
+def _area_texel(t, fyx, taps, values, mark, out, hit, acc):
     """Output texel ``t`` of :func:`stream_texels` as one area-weighted tap: the
     mean of level 0 (the source's texels, constant over each) over the box
     of :func:`area_axes` centred on the texel's centre.
@@ -506,10 +524,9 @@ def _area_texel(t, taps, values, mark, t0, out, hit, acc):
     are not read (a non-finite texel there reads nothing).
     """
     src, dst, m, lw, lh, offsets = taps
-    dh, dw = dst[5], dst[6]
-    g = t0 + t
-    face, y, x = g // (dh * dw), (g // dw) % dh, g % dw
-    px, py, wx, wy, _ = area_axes(src, dst, m, face, x, y)
+    face, y, x = fyx
+    px, py, a0, b0, a1, b1 = source_axes(src, dst, m, face, x, y)
+    wx, wy = math.sqrt(a0 * a0 + a1 * a1), math.sqrt(b0 * b0 + b1 * b1)
     ix, x0, x1, x2 = _box_weights(px, wx)
     iy, y0, y1, y2 = _box_weights(py, wy)
     pitch = lw[0] + 2
@@ -539,7 +556,7 @@ def _area_texel(t, taps, values, mark, t0, out, hit, acc):
 
 
 @nb.njit(cache=True, inline="always")
-def _affine_texel(t, taps, values, mark, t0, lev, rips, out, hit, acc):
+def _affine_texel(t, fyx, taps, values, mark, lev, rips, out, hit, acc):
     """Output texel ``t`` of :func:`stream_texels` on its plan grid ``rips.kx x
     rips.ky`` at level ``lev[t]``, its samples placed by the footprint's axes
     (:func:`source_axes`): sample ``(i, j)`` at ``p + o_x (a0, b0) + o_y (a1,
@@ -551,9 +568,7 @@ def _affine_texel(t, taps, values, mark, t0, lev, rips, out, hit, acc):
     A lat-long's columns wrap round; every texel is valid."""
     src, dst, m, lw, lh, offsets = taps
     sw = src[6]
-    dh, dw = dst[5], dst[6]
-    g = t0 + t
-    face, y, x = g // (dh * dw), (g // dw) % dh, g % dw
+    face, y, x = fyx
     px, py, a0, b0, a1, b1 = source_axes(src, dst, m, face, x, y)
     kx, ky, lv = rips.kx[t], rips.ky[t], lev[t]
     lwl, lhl, off = lw[lv], lh[lv], offsets[lv]
@@ -587,15 +602,14 @@ def _affine_texel(t, taps, values, mark, t0, lev, rips, out, hit, acc):
 
 
 @nb.njit(cache=True, inline="always")
-def _rip_texel(t, taps, rips, mark, t0, lev, out, hit, acc):
+def _rip_texel(t, fyx, taps, rips, mark, lev, out, hit, acc):
     """Output texel ``t`` of :func:`stream_texels` from :class:`Rips` level
     ``(lev[t] + a, lev[t])`` on its ``kx x ky`` grid (a cube or lat-long
     output: every sample is inside)."""
     src, dst, m, lw, lh, offsets = taps
     sk, sb, srx, sry, _, sh, sw = src
     dk, db, drx, dry, _, dh, dw = dst
-    g = t0 + t
-    face, y, x = g // (dh * dw), (g // dw) % dh, g % dw
+    face, y, x = fyx
     kx, ky, ly, a = rips.kx[t], rips.ky[t], lev[t], rips.a[t]
     lx = ly + a
     tab = (rips.tab[ly, a, 0], rips.tab[ly, a, 1], rips.tab[ly, a, 2], rips.tab[ly, a, 3])
