@@ -816,8 +816,14 @@ def stream(
     sized to that level: a few samples where the plan takes up to
     :data:`_NMAX`.  Those texels are then a box-filtered mean of the source
     over the footprint whose box is ``2^a`` texels wide along the rows, not
-    the plan's finer sum; the others are the plan's.  The energy step below
-    is the same, so ∫ L dω is still exact.
+    the plan's finer sum.  With ``rips`` too, a texel whose footprint is at
+    most :data:`kernels.stream.AREA_MAX` texels wide and near aligned with
+    the lat-long's axes is one area-weighted tap of level 0 (the exact mean
+    of the source's texels over the box of its footprint's moments:
+    :func:`kernels.stream.area_axes`), and one whose plan grid is away from
+    the poles has its samples placed by its footprint's axes
+    (:func:`kernels.stream.affine_ok`); the others are the plan's.  The
+    energy step below is the same, so ∫ L dω is still exact.
 
     The energy step is the plan's, gathered as :func:`tiled` gathers it:
     ``Σ Ω_i (W L)_i`` from each tile's output, and for the few output texels

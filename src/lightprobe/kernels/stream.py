@@ -2,7 +2,9 @@
 pyramid directly, with no operator rows built (see :func:`lightprobe.resample.stream`).
 
 The taps are the plan's (:func:`~lightprobe.kernels.plan.texel_taps`, on the
-grid :func:`~lightprobe.kernels.plan.sample_counts` chose), and so is their
+grid :func:`~lightprobe.kernels.plan.sample_counts` chose), except where a
+lat-long source allows cheaper ones (:class:`Rips`: column-halved levels, one
+area-weighted tap, samples placed by the footprint's axes), and so is their
 average: a tap is the validity-weighted bilinear mean of its 2x2 block of
 level ``ℓ``, the texel the mean of its valid taps.  The plan expands a
 level-``ℓ`` texel into its level-0 descendants with weights ``A_child / Σ A``
