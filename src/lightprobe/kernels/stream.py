@@ -2,7 +2,9 @@
 pyramid directly, with no operator rows built (see :func:`lightprobe.resample.stream`).
 
 The taps are the plan's (:func:`~lightprobe.kernels.plan.texel_taps`, on the
-grid :func:`~lightprobe.kernels.plan.sample_counts` chose), and so is their
+grid :func:`~lightprobe.kernels.plan.sample_counts` chose), except where a
+lat-long source allows cheaper ones (:class:`Rips`: column-halved levels, one
+area-weighted tap, samples placed by the footprint's axes), and so is their
 average: a tap is the validity-weighted bilinear mean of its 2x2 block of
 level ``ℓ``, the texel the mean of its valid taps.  The plan expands a
 level-``ℓ`` texel into its level-0 descendants with weights ``A_child / Σ A``
@@ -19,8 +21,19 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
-from .plan import direction_at, inside_uv, level_texel, rotate, texel_grid, to_index, to_uv_coord
-from .projections import from_uv, to_uv
+from .plan import (
+    _edge,
+    _latlong_edges,
+    axes_grid,
+    direction_at,
+    inside_uv,
+    level_texel,
+    rotate,
+    texel_grid,
+    to_index,
+    to_uv_coord,
+)
+from .projections import CUBE, CUBE_AXIS, CUBE_S, CUBE_T, LATLONG, from_uv, to_uv
 
 
 class Rips(NamedTuple):
@@ -53,6 +66,24 @@ CHUNKS, BLOCK = 64, 512
 ASPECT = 4.0
 
 
+#: A texel whose footprint is at most this many level-0 source texels wide along
+#: both source axes is one area-weighted tap (:func:`area_axes`).
+AREA_MAX = 1.5
+#: ... and whose footprint's extent along each source axis (its bounding box)
+#: is at most this many times the width of the box it is taken as: a
+#: footprint turned or sheared further keeps its grid (bench/README.md, "Scale").
+AREA_SHEAR = 1.3
+#: ``Rips.a`` of a texel that is one area-weighted tap.
+AREA = 255
+#: ``Rips.a`` of a texel whose plan grid's samples are placed by its footprint's
+#: axes from its centre (:func:`_affine_texel`).
+AFFINE = 254
+#: Rows between an affine texel's footprint and a pole, at least.
+AFFINE_ROWS = 2.0
+#: Texels an affine texel's curvature term may reach (:func:`affine_ok`).
+AFFINE_TOL = 0.02
+
+
 #: ``atan(t) / t`` on ``0 <= t <= tan(π/8)`` as a polynomial in ``t²``
 #: (least squares on Chebyshev nodes reweighted toward minimax):
 #: ``|t p(t²) - atan t| < 1.5e-13`` there.
@@ -79,10 +110,8 @@ def fast_atan2(y, x):
     if big:
         t = (t - 1.0) / (t + 1.0)
     s = t * t
-    c = _ATAN
-    p = c[7]
-    for k in range(6, -1, -1):
-        p = p * s + c[k]
+    c0, c1, c2, c3, c4, c5, c6, c7 = _ATAN
+    p = ((((((c7 * s + c6) * s + c5) * s + c4) * s + c3) * s + c2) * s + c1) * s + c0
     r = t * p + (0.25 * math.pi if big else 0.0)
     if swap:
         r = 0.5 * math.pi - r
@@ -119,18 +148,42 @@ def stream_counts(lo, hi, src, dst, m, t0, dst_area, grid_args, lev, nx, ny, cnt
     halvings are used, the footprint's source axes are in closed form
     (:func:`~lightprobe.kernels.plan.footprint_axes`).
     """
-    rim_min, kmax, nmax, slack, nlev = grid_args
     use = rips.tab.shape[0] > 0  # column-halved levels: a lat-long source
+    dh, dw = dst[5], dst[6]
+    fyx = _face_yx(t0 + lo, dh, dw)
     for t in range(lo, hi):
-        cnt[t] = 0
-        rips.a[t] = 0
-        if dst_area[t] <= 0.0:
-            continue
-        g = t0 + t
-        lv, kx, ky, n, axes = texel_grid(src, dst, m, g, rim_min, kmax, nmax, slack, nlev, use)
+        _count_texel(t, fyx, src, dst, m, t0, dst_area, grid_args, lev, nx, ny, cnt, rips, use)
+        fyx = _next_texel(fyx, dh, dw)
+
+
+@nb.njit(cache=True, inline="always")
+def _count_texel(t, fyx, src, dst, m, t0, dst_area, grid_args, lev, nx, ny, cnt, rips, use):
+    """:func:`stream_counts` of texel ``t`` (``fyx``: its face, row and column)."""
+    rim_min, kmax, nmax, slack, nlev = grid_args
+    cnt[t] = 0
+    rips.a[t] = 0
+    if dst_area[t] <= 0.0:
+        return
+    g = t0 + t
+    if not use:
+        lv, kx, ky, n, _ = texel_grid(src, dst, m, g, rim_min, kmax, nmax, slack, nlev)
         lev[t], nx[t], ny[t], cnt[t] = lv, kx, ky, n
-        if use:
-            _rip_grid(rips, t, lv, axes, slack, nmax)
+        return
+    face, y, x = fyx
+    px, py, a0, b0, a1, b1 = source_axes(src, dst, m, face, x, y)
+    if area_ok(a0, b0, a1, b1):
+        lev[t], nx[t], ny[t], cnt[t] = 0, 1, 1, 1
+        rips.a[t], rips.kx[t], rips.ky[t] = AREA, 1, 1
+        return
+    if not math.isfinite(a0):  # on a pole: the plan's evaluations
+        lv, kx, ky, n, axes = texel_grid(src, dst, m, g, rim_min, kmax, nmax, slack, nlev, use)
+    else:
+        lv, kx, ky = axes_grid(src, a0, b0, a1, b1, kmax, nmax, slack, nlev)
+        n, axes = kx * ky, (a0, b0, a1, b1, px, py)
+    lev[t], nx[t], ny[t], cnt[t] = lv, kx, ky, n
+    _rip_grid(rips, t, lv, axes, slack, nmax)
+    if rips.a[t] == 0 and n > 1 and affine_ok(src, px, py, a0, b0, a1, b1):
+        rips.a[t], rips.kx[t], rips.ky[t] = AFFINE, kx, ky
 
 
 @nb.njit(cache=True, inline="always")
@@ -212,16 +265,18 @@ def stream_texels(lo, hi, taps, pyramid, t0, lev, nx, ny, cnt, out, hit, rips):
     its disc tapped once at the nearest point inside), computed and used in
     one loop rather than stored in arrays.
 
-    A texel with ``rips.a > 0`` reads :class:`Rips` instead, on its grid
-    there (:func:`stream_counts`): the mean of bilinear taps of level ``(ℓ +
-    a, ℓ)``, each texel of which is the solid-angle mean of the ``2^a``
-    level-``ℓ`` texels beside each other in its row.  It is still a mean
-    of samples of the pyramid's box-filtered radiance over the footprint, with
-    the box ``2^a`` times wider along the source's rows (that is, along the
-    footprint's long side), so the count of samples is bounded by the
-    footprint's height instead of its area; such a texel reads a bright
-    texel (``hit``) where its taps' blocks at level ``ℓ + a`` of the mark
-    pyramid hold a mark, a superset of what its plan row reads.
+    A texel with ``rips.a == AREA`` is one area-weighted tap of level 0
+    (:func:`_area_texel`).  A texel with other ``rips.a > 0`` reads
+    :class:`Rips` instead, on its grid there (:func:`stream_counts`): the
+    mean of bilinear taps of level ``(ℓ + a, ℓ)``, each texel of which is
+    the solid-angle mean of the ``2^a`` level-``ℓ`` texels beside each
+    other in its row.  It is still a mean of samples of the pyramid's
+    box-filtered radiance over the footprint, with the box ``2^a`` times
+    wider along the source's rows (that is, along the footprint's long
+    side), so the count of samples is bounded by the footprint's height
+    instead of its area; such a texel reads a bright texel (``hit``) where
+    its taps' blocks at level ``ℓ + a`` of the mark pyramid hold a mark, a
+    superset of what its plan row reads.
 
     ``taps`` is ``(src, dst, m, lw, lh, offsets)`` (grids, output-to-source
     rotation, level tables); ``pyramid`` is ``(values (P, C) float32, weight
@@ -231,33 +286,49 @@ def stream_texels(lo, hi, taps, pyramid, t0, lev, nx, ny, cnt, out, hit, rips):
     values, weight, all_valid, mark = pyramid
     acc = np.empty(values.shape[1])
     n_blocks = (cnt.size + BLOCK - 1) // BLOCK
+    dh, dw = taps[1][5], taps[1][6]
+    fast = rips.a.size > 0
     for chunk in range(lo, hi):
         for blk in range(chunk, n_blocks, CHUNKS):
-            for t in range(blk * BLOCK, min(cnt.size, (blk + 1) * BLOCK)):
-                if rips.a.size and rips.a[t] > 0:
-                    _rip_texel(t, taps, rips, mark, t0, lev, out, hit, acc)
-                    continue
-                _texel(
-                    t,
-                    taps,
-                    values,
-                    weight,
-                    all_valid,
-                    mark,
-                    t0,
-                    lev,
-                    nx,
-                    ny,
-                    cnt,
-                    out,
-                    hit,
-                    acc,
-                    rips,
-                )
+            t_lo = blk * BLOCK
+            fyx = _face_yx(t0 + t_lo, dh, dw)
+            for t in range(t_lo, min(cnt.size, t_lo + BLOCK)):
+                h = rips.a[t] if fast else 0
+                if h == AREA:
+                    _area_texel(t, fyx, taps, values, mark, out, hit, acc)
+                elif h == AFFINE:
+                    _affine_texel(t, fyx, taps, values, mark, lev, rips, out, hit, acc)
+                elif h > 0:
+                    _rip_texel(t, fyx, taps, rips, mark, lev, out, hit, acc)
+                else:
+                    _texel(t, fyx, taps, values, weight, all_valid, mark, lev, nx, ny, cnt, out,
+                           hit, acc, rips)  # fmt: skip
+                fyx = _next_texel(fyx, dh, dw)
 
 
 @nb.njit(cache=True, inline="always")
-def _texel(t, taps, values, weight, all_valid, mark, t0, lev, nx, ny, cnt, out, hit, acc, rips):
+def _face_yx(g, dh, dw):
+    """``(face, y, x)`` of flat texel ``g`` of ``F`` faces ``dh x dw``."""
+    return g // (dh * dw), (g // dw) % dh, g % dw
+
+
+@nb.njit(cache=True, inline="always")
+def _next_texel(fyx, dh, dw):
+    """:func:`_face_yx` of the texel after ``fyx`` (no divisions: a texel's
+    three integer divisions cost more than its area tap's arithmetic)."""
+    face, y, x = fyx
+    x += 1
+    if x == dw:
+        x = 0
+        y += 1
+        if y == dh:
+            y = 0
+            face += 1
+    return face, y, x
+
+
+@nb.njit(cache=True, inline="always")
+def _texel(t, fyx, taps, values, weight, all_valid, mark, lev, nx, ny, cnt, out, hit, acc, rips):
     """Output texel ``t`` of :func:`stream_texels`."""
     src, dst, m, lw, lh, offsets = taps
     dk, db, drx, dry, _, dh, dw = dst
@@ -266,8 +337,7 @@ def _texel(t, taps, values, weight, all_valid, mark, t0, lev, nx, ny, cnt, out, 
     for c in range(acc.size):
         acc[c] = 0.0
     if cnt[t] > 0:
-        g = t0 + t
-        face, y, x = g // (dh * dw), (g // dw) % dh, g % dw
+        face, y, x = fyx
         kx, ky, lv = nx[t], ny[t], lev[t]
         level = (lv, lw[lv], lh[lv], offsets[lv])
         n_ok, k, h = 0, 0, False
@@ -297,15 +367,251 @@ def _texel(t, taps, values, weight, all_valid, mark, t0, lev, nx, ny, cnt, out, 
 
 
 @nb.njit(cache=True, inline="always")
-def _rip_texel(t, taps, rips, mark, t0, lev, out, hit, acc):
+def area_axes(src, dst, m, face, x, y):
+    """The centre ``(px, py)`` of output texel ``(face, x, y)`` in level-0 texels of
+    a lat-long source and its footprint's widths ``(wx, wy)`` along the
+    source's columns and rows, and whether it is one area-weighted tap
+    (both widths at most :data:`AREA_MAX`, and the footprint near enough
+    aligned with the source's axes: :data:`AREA_SHEAR`): ``(px, py, wx, wy,
+    ok)``.
+
+    The footprint is the parallelogram of the texel's edge vectors ``t_x,
+    t_y`` (:func:`~lightprobe.kernels.plan._edge`, rotated into the source)
+    mapped by the source's pixel Jacobian at the centre direction ``q``:
+    ``u = atan2(x, -z) / 2π + ½`` and ``θ = atan2(s, y)`` (``s = |(x, z)|``)
+    give ``∂px = n_x (x dz - z dx) / (2π s²)`` and ``∂py = n_y (y ds - s dy)
+    / (π (s² + y²))`` with ``ds = (x dx + z dz) / s``, ``n_x, n_y`` the
+    texels per unit of ``u, v``.  With ``(a0, b0) = ∂p(t_x)`` and ``(a1, b1)
+    = ∂p(t_y)``, the footprint's second moments along the source axes are
+    ``(a0² + a1²) / 12`` and ``(b0² + b1²) / 12``: a box of the same moments
+    is ``wx = |(a0, a1)|`` by ``wy = |(b0, b1)|`` texels (exact for a
+    footprint aligned with the axes; a turned one is taken as the box of
+    its moments, and one turned or sheared so much that its bounding box
+    ``|a0| + |a1|`` by ``|b0| + |b1|`` is over :data:`AREA_SHEAR` times that
+    box is not one tap: a box of the same moments misses its shape, and its
+    plan grid is closer to the area integral).
+    """
+    px, py, a0, b0, a1, b1 = source_axes(src, dst, m, face, x, y)
+    wx, wy = math.sqrt(a0 * a0 + a1 * a1), math.sqrt(b0 * b0 + b1 * b1)
+    return px, py, wx, wy, area_ok(a0, b0, a1, b1)
+
+
+@nb.njit(cache=True, inline="always")
+def area_ok(a0, b0, a1, b1):
+    """:func:`area_axes`' test of a footprint with edge vectors ``(a0, b0), (a1, b1)``
+    (in squares: no roots)."""
+    wx2, wy2 = a0 * a0 + a1 * a1, b0 * b0 + b1 * b1
+    ok = wx2 <= AREA_MAX * AREA_MAX and wy2 <= AREA_MAX * AREA_MAX
+    ex, ey = max(abs(a0) + abs(a1), 1.0), max(abs(b0) + abs(b1), 1.0)
+    shear2 = AREA_SHEAR * AREA_SHEAR
+    return ok and ex * ex <= shear2 * max(wx2, 1.0) and ey * ey <= shear2 * max(wy2, 1.0)
+
+
+@nb.njit(cache=True, inline="always")
+def source_axes(src, dst, m, face, x, y):
+    """The centre ``(px, py)`` of output texel ``(face, x, y)`` in level-0 texels of
+    a lat-long source and its edge vectors there, ``(a0, b0)`` along the
+    output's x and ``(a1, b1)`` along its y, in source texels (columns, rows):
+    ``(px, py, a0, b0, a1, b1)``, infinite on a pole (see :func:`area_axes`)."""
+    sk, sb, srx, sry, _, sh, sw = src
+    cx, cy, cz, ex, ey, ez, fx, fy, fz = _texel_frame(dst, face, x, y)
+    qx, qy, qz = rotate(m, cx, cy, cz)
+    txx, txy, txz = rotate(m, ex, ey, ez)
+    tyx, tyy, tyz = rotate(m, fx, fy, fz)
+    u, v = latlong_uv(qx, qy, qz)
+    px, py = to_index(u, sw, srx), to_index(v, sh, sry)
+    s2 = qx * qx + qz * qz
+    if s2 < 1e-18:  # on a pole
+        return px, py, math.inf, math.inf, math.inf, math.inf
+    s = math.sqrt(s2)
+    kx = (max(sw - 1, 1) if srx == 1 else sw) / (2.0 * math.pi * s2)
+    ky = (max(sh - 1, 1) if sry == 1 else sh) / (math.pi * (s2 + qy * qy))
+    a0 = kx * (qx * txz - qz * txx)
+    a1 = kx * (qx * tyz - qz * tyx)
+    k = ky * qy / s
+    b0 = k * (qx * txx + qz * txz) - ky * s * txy
+    b1 = k * (qx * tyx + qz * tyz) - ky * s * tyy
+    return px, py, a0, b0, a1, b1
+
+
+@nb.njit(cache=True, inline="always")
+def affine_ok(src, px, py, a0, b0, a1, b1):
+    """Whether the samples of a texel centred at ``(px, py)`` with edge vectors
+    ``(a0, b0), (a1, b1)`` (:func:`source_axes`) may be placed by those axes
+    (:func:`_affine_texel`): a centre-rule lat-long, a footprint that stays
+    :data:`AFFINE_ROWS` rows from both poles, and a curvature term ``(e_x +
+    e_y)² / (H sin θ)`` (its extents ``e`` in texels, ``θ`` at its row
+    nearest a pole) within :data:`AFFINE_TOL` texels."""
+    _, _, srx, sry, _, sh, _ = src
+    ey = 0.5 * (abs(b0) + abs(b1))
+    ex = 0.5 * (abs(a0) + abs(a1))
+    near = min(py - ey, sh - 1.0 - py - ey)
+    if srx != 0 or sry != 0 or near < AFFINE_ROWS:
+        return False
+    e = 2.0 * (ex + ey)
+    return e * e <= AFFINE_TOL * sh * math.sin(math.pi * (near + 0.5) / sh)
+
+
+@nb.njit(cache=True, inline="always")
+def _texel_frame(dst, face, x, y):
+    """The centre direction of output texel ``(face, x, y)`` and its edge vectors
+    ``d(x + ½, y) - d(x - ½, y)`` and ``d(x, y + ½) - d(x, y - ½)``, to second
+    order in the texel's size.
+
+    A cube face's ``d = p / |p|`` with ``p = A + s S + t T`` (its axis and
+    face coordinates, ``|p|² = 1 + s² + t²``): ``∂d/∂s = (S - d (d·S)) / |p|``
+    and ``d·S = s / |p|``, times ``∂s/∂x`` (``2 / W``), and likewise for
+    ``t``.  A lat-long's are :func:`~lightprobe.kernels.plan._latlong_edges`;
+    other outputs take the differences themselves.
+    """
+    dk, db, drx, dry, _, dh, dw = dst
+    fx, fy = float(x), float(y)
+    if dk == CUBE:
+        s = 2.0 * to_uv_coord(fx, dw, drx) - 1.0
+        t = 2.0 * to_uv_coord(fy, dh, dry) - 1.0
+        inv = 1.0 / math.sqrt(1.0 + s * s + t * t)
+        cx = (CUBE_AXIS[face, 0] + s * CUBE_S[face, 0] + t * CUBE_T[face, 0]) * inv
+        cy = (CUBE_AXIS[face, 1] + s * CUBE_S[face, 1] + t * CUBE_T[face, 1]) * inv
+        cz = (CUBE_AXIS[face, 2] + s * CUBE_S[face, 2] + t * CUBE_T[face, 2]) * inv
+        ks = inv * 2.0 / (max(dw - 1, 1) if drx == 1 else dw)
+        kt = inv * 2.0 / (max(dh - 1, 1) if dry == 1 else dh)
+        a, b = s * inv, t * inv
+        return (
+            cx, cy, cz,
+            ks * (CUBE_S[face, 0] - cx * a), ks * (CUBE_S[face, 1] - cy * a),
+            ks * (CUBE_S[face, 2] - cz * a),
+            kt * (CUBE_T[face, 0] - cx * b), kt * (CUBE_T[face, 1] - cy * b),
+            kt * (CUBE_T[face, 2] - cz * b),
+        )  # fmt: skip
+    cx, cy, cz, _ = direction_at(dk, db, drx, dry, dh, dw, face, fx, fy)
+    st = math.sqrt(cx * cx + cz * cz)
+    if dk == LATLONG and st > 1e-9:
+        ex, ey, ez, gx, gy, gz = _latlong_edges(drx, dry, dh, dw, cx, cy, cz, st)
+        return cx, cy, cz, ex, ey, ez, gx, gy, gz
+    ex, ey, ez = _edge(dk, db, drx, dry, dh, dw, face, fx, fy, 0.5, 0.0)
+    gx, gy, gz = _edge(dk, db, drx, dry, dh, dw, face, fx, fy, 0.0, 0.5)
+    return cx, cy, cz, ex, ey, ez, gx, gy, gz
+
+
+@nb.njit(cache=True, inline="always")
+def _box_weights(p, w):
+    """The overlaps of the box ``[p - w / 2, p + w / 2]`` (``w = max(width, 1)``,
+    at most 2) with texels ``i0, i0 + 1, i0 + 2`` (texel ``i`` centred at
+    ``i``), as fractions of the box, and ``i0``.  A width up to 1 is the
+    bilinear tap's tent (magnification stays bilinear)."""
+    w = min(max(w, 1.0), AREA_MAX)
+    lo = p + 0.5 - 0.5 * w
+    i0 = math.floor(lo)
+    hi = lo + w
+    inv = 1.0 / w
+    w0 = (min(i0 + 1.0, hi) - lo) * inv
+    w1 = (min(i0 + 2.0, hi) - i0 - 1.0) * inv
+    w2 = max(hi - i0 - 2.0, 0.0) * inv
+    return int(i0), w0, max(w1, 0.0), w2
+
+
+@nb.njit(cache=True, inline="always")
+def _area_texel(t, fyx, taps, values, mark, out, hit, acc):
+    """Output texel ``t`` of :func:`stream_texels` as one area-weighted tap: the
+    mean of level 0 (the source's texels, constant over each) over the box
+    of :func:`area_axes` centred on the texel's centre.
+
+    Derivation: with ``L`` constant over each source texel, ``(1 / |B|) ∫_B L``
+    over a box ``B = X x Y`` is ``Σ_ij (|X ∩ x_i| / |X|) (|Y ∩ y_j| / |Y|)
+    L_ij``: separable overlap weights, three texels an axis for widths up to
+    2.  A lat-long's texels in a row share one solid angle, and over a box
+    two texels tall the change of ``sin θ`` between rows is second order, so
+    this is the footprint's area mean to that order (bench/README.md,
+    "Scale", for its error against the exact integral).  Corners of weight 0
+    are not read (a non-finite texel there reads nothing).
+    """
+    src, dst, m, lw, lh, offsets = taps
+    face, y, x = fyx
+    px, py, a0, b0, a1, b1 = source_axes(src, dst, m, face, x, y)
+    wx, wy = math.sqrt(a0 * a0 + a1 * a1), math.sqrt(b0 * b0 + b1 * b1)
+    ix, x0, x1, x2 = _box_weights(px, wx)
+    iy, y0, y1, y2 = _box_weights(py, wy)
+    pitch = lw[0] + 2
+    base = offsets[0] + (iy + 1) * pitch + ix + 1
+    # the first two weights of an axis are positive (the box is at least one
+    # texel wide); the third may be 0, and is then not read
+    nc, nr = 3 if x2 > 0.0 else 2, 3 if y2 > 0.0 else 2
+    for c in range(acc.size):
+        acc[c] = 0.0
+    for r in range(nr):
+        wr = y0 if r == 0 else (y1 if r == 1 else y2)
+        p = base + r * pitch
+        for c in range(acc.size):
+            v = x0 * values[p, c] + x1 * values[p + 1, c]
+            if nc == 3:
+                v += x2 * values[p + 2, c]
+            acc[c] += wr * v
+    h = False
+    if mark.size:
+        for r in range(nr):
+            p = base + r * pitch
+            for k in range(nc):
+                h = h or mark[p + k] != 0
+    hit[t] = h
+    for c in range(acc.size):
+        out[t, c] = acc[c]
+
+
+@nb.njit(cache=True, inline="always")
+def _affine_texel(t, fyx, taps, values, mark, lev, rips, out, hit, acc):
+    """Output texel ``t`` of :func:`stream_texels` on its plan grid ``rips.kx x
+    rips.ky`` at level ``lev[t]``, its samples placed by the footprint's axes
+    (:func:`source_axes`): sample ``(i, j)`` at ``p + o_x (a0, b0) + o_y (a1,
+    b1)`` with ``o = (i + ½) / k - ½``, where the plan maps each sample's
+    direction.  The difference is the map's curvature over the footprint:
+    second order in its size over the distance to a pole
+    (:func:`affine_ok`), ``~ e² / (8 sin θ H)`` texels for a footprint
+    ``e`` texels wide (bench/README.md, "Scale", for the measured error).
+    A lat-long's columns wrap round; every texel is valid."""
+    src, dst, m, lw, lh, offsets = taps
+    sw = src[6]
+    face, y, x = fyx
+    px, py, a0, b0, a1, b1 = source_axes(src, dst, m, face, x, y)
+    kx, ky, lv = rips.kx[t], rips.ky[t], lev[t]
+    lwl, lhl, off = lw[lv], lh[lv], offsets[lv]
+    for c in range(acc.size):
+        acc[c] = 0.0
+    h = False
+    for j in range(ky):
+        oy = (j + 0.5) / ky - 0.5
+        for i in range(kx):
+            ox = (i + 0.5) / kx - 0.5
+            qx = px + ox * a0 + oy * a1
+            qy = py + ox * b0 + oy * b1
+            if qx < -0.5:
+                qx += sw
+            elif qx >= sw - 0.5:
+                qx -= sw
+            b, s, gx, gy = level_texel(0, qx, qy, lv, lwl, lhl, off)
+            w0 = (1.0 - gx) * (1.0 - gy)
+            w1 = gx * (1.0 - gy)
+            w2 = (1.0 - gx) * gy
+            w3 = gx * gy
+            for c in range(acc.size):
+                v = w0 * values[b, c] + w1 * values[b + 1, c]
+                acc[c] += v + w2 * values[b + s, c] + w3 * values[b + s + 1, c]
+            if mark.size and not h:
+                h = mark[b] != 0 or mark[b + 1] != 0 or mark[b + s] != 0 or mark[b + s + 1] != 0
+    hit[t] = h
+    inv = 1.0 / (kx * ky)
+    for c in range(acc.size):
+        out[t, c] = acc[c] * inv
+
+
+@nb.njit(cache=True, inline="always")
+def _rip_texel(t, fyx, taps, rips, mark, lev, out, hit, acc):
     """Output texel ``t`` of :func:`stream_texels` from :class:`Rips` level
     ``(lev[t] + a, lev[t])`` on its ``kx x ky`` grid (a cube or lat-long
     output: every sample is inside)."""
     src, dst, m, lw, lh, offsets = taps
     sk, sb, srx, sry, _, sh, sw = src
     dk, db, drx, dry, _, dh, dw = dst
-    g = t0 + t
-    face, y, x = g // (dh * dw), (g // dw) % dh, g % dw
+    face, y, x = fyx
     kx, ky, ly, a = rips.kx[t], rips.ky[t], lev[t], rips.a[t]
     lx = ly + a
     tab = (rips.tab[ly, a, 0], rips.tab[ly, a, 1], rips.tab[ly, a, 2], rips.tab[ly, a, 3])
@@ -439,3 +745,47 @@ def mark_downsample(lo, hi, mark, area, src_off, src_h, src_w, dst_off, dst_h, d
                     if area[s] > 0.0 and mark[s]:
                         v = 1
             mark[d] = v
+
+
+#: :mod:`lightprobe.streamgrids`' code of a texel listed apart, and of one area tap.
+CODE_ESCAPE, CODE_AREA = 0xFFFF, 0x8000
+
+
+@nb.njit(cache=True, nogil=True, _nrt=False)
+def grid_codes(lo, hi, lev, nx, ny, cnt, a, kx, ky, code):
+    """:mod:`lightprobe.streamgrids`' codes of texels ``lo:hi`` of a tile from
+    :func:`stream_counts`' ``lev, nx, ny, cnt`` and :class:`Rips`' ``a, kx, ky``
+    (the grid a texel samples: ``kx, ky`` where ``a > 0``, else ``nx, ny``):
+    ``lev | a << 3 | (kx - 1) << 7 | (ky - 1) << 11``, :data:`CODE_AREA` for an
+    area tap, bit 15 and ``a = 1`` for :data:`AFFINE`, :data:`CODE_ESCAPE`
+    where a number does not fit (listed apart by the caller)."""
+    for t in range(lo, hi):
+        h = np.int64(a[t])
+        if h == AREA:
+            code[t] = CODE_AREA
+            continue
+        gx, gy = (np.int64(kx[t]), np.int64(ky[t])) if h > 0 else (np.int64(nx[t]), np.int64(ny[t]))
+        n = gx * gy if h > 0 else np.int64(cnt[t])
+        ok = lev[t] < 8 and 1 <= gx <= 16 and 1 <= gy <= 16 and n == gx * gy and n > 0
+        ok = ok and (h == AFFINE or h < 16)
+        c = (0x8008 if h == AFFINE else h << 3) | np.int64(lev[t]) | (gx - 1) << 7 | (gy - 1) << 11
+        code[t] = c if ok else CODE_ESCAPE
+
+
+@nb.njit(cache=True, nogil=True, _nrt=False)
+def grid_decode(lo, hi, code, lev, nx, ny, cnt, a, kx, ky):
+    """:func:`grid_codes` undone for texels ``lo:hi`` (``nx, ny`` are 1 where
+    ``a > 0``; a :data:`CODE_ESCAPE` texel is left for the caller)."""
+    for t in range(lo, hi):
+        c = np.int32(code[t])
+        if c == CODE_ESCAPE:
+            continue
+        h = (c >> 3) & 15
+        gx, gy = ((c >> 7) & 15) + 1, ((c >> 11) & 15) + 1
+        if c == CODE_AREA:
+            h = AREA
+        elif c >= 0x8000:
+            h = AFFINE
+        lev[t], cnt[t], a[t] = c & 7, gx * gy, h
+        kx[t], ky[t] = gx, gy
+        nx[t], ny[t] = (1, 1) if h > 0 else (gx, gy)
