@@ -138,3 +138,24 @@ def test_kept_codes_round_trip():
     for name, v, w in zip(("lev", "nx", "ny", "cnt", "a", "kx", "ky"), got, want, strict=True):
         np.testing.assert_array_equal(v, w, err_msg=name)
     assert 0 < g.arrays()["xt"].size < n  # some listed apart, most coded
+
+
+@pytest.mark.parametrize("halvings", [0, 1, 3])
+def test_kept_affine_and_area_codes_load_whatever_the_halvings(monkeypatch, tmp_path, halvings):
+    """Affine and area codes hold no halvings: a source with no halved level
+    (``halvings`` 0) loads them back instead of calling the entry damaged."""
+    monkeypatch.setenv("LIGHTPROBE_CACHE", str(tmp_path))
+    n = 64
+    lev = np.zeros(n, np.int32)
+    nx = ny = np.ones(n, np.int32)
+    a = np.tile(np.array([0, ks.AREA, ks.AFFINE, ks.AFFINE], np.uint8), n // 4)
+    kx = np.where(a == ks.AFFINE, 2, 1).astype(np.int32)
+    ky = kx.copy()
+    cnt = (kx * ky).astype(np.int32)
+    g = streamgrids.Grids(n)
+    rips = ks.Rips(np.zeros((0, 3), np.float32), np.zeros((0, 0, 4), np.int64), a, kx, ky)
+    g.put(0, lev, nx, ny, cnt, rips)
+    streamgrids.store("grids", g)
+    got, damaged = streamgrids.load("grids", n, 1, halvings)
+    assert damaged is None and got is not None
+    np.testing.assert_array_equal(streamgrids.decode(got, 0, n)[4], a)

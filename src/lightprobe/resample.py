@@ -870,8 +870,9 @@ def stream(
                 lev, nx, ny, cnt, grids = _stream_counts(b, t0, area, rip)
             if fresh is not None:
                 fresh.put(t0, lev, nx, ny, cnt, grids)
-            pyr.build(int((lev + _halvings(grids.a))[cnt > 0].max(initial=0)))
-            rip.build(pyr.values, lev, grids.a)
+            halved = _halvings(grids.a)
+            pyr.build(int((lev + halved)[cnt > 0].max(initial=0)))
+            rip.build(pyr.values, lev, halved)
             hit = np.zeros(t1 - t0, np.uint8)
             threads(ks.stream_texels, ks.CHUNKS, taps, pyr.args(), t0, lev, nx, ny, cnt, part, hit,
                     grids, grain=1)  # fmt: skip
@@ -997,9 +998,8 @@ class _Rips:
                        np.zeros(n, np.int32))  # fmt: skip
 
     def build(self, pyramid: np.ndarray, lev: np.ndarray, a: np.ndarray) -> None:
-        """The halvings texels at levels ``lev`` read (``a``), from ``pyramid``'s
-        values (built up to those levels)."""
-        a = _halvings(a)
+        """The halvings texels at levels ``lev`` read (``a``: :func:`_halvings`
+        of their grids), from ``pyramid``'s values (built up to those levels)."""
         sel = np.flatnonzero(a)
         if not sel.size:
             return

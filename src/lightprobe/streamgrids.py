@@ -109,7 +109,8 @@ def load(entry: str, n: int, nlev: int, halvings: int):
         ok = not np.any(code == ESCAPE)
     if ok:
         c = code[code != ESCAPE].astype(np.int64)
-        ok = bool(np.all((c & 7) < nlev) and np.all(((c >> 3) & 15) < top))
+        plain = c[c < 0x8000]  # area and affine codes (bit 15) are checked by `odd`
+        ok = bool(np.all((c & 7) < nlev) and np.all(((plain >> 3) & 15) < top))
         odd = (c >= 0x8000) & (c != AREA_CODE) & (((c >> 3) & 15) != 1)
         ok = ok and not np.any(odd)
     if not ok:

@@ -16,7 +16,7 @@ import math
 import numba as nb
 import numpy as np
 
-from .projections import ANGULAR, LATLONG, PARABOLOID, SPHERE, from_uv, to_uv
+from .projections import ANGULAR, PARABOLOID, SPHERE, from_uv, to_uv
 from .resample import FRAC_ONE, PLAIN, corner_weights
 
 
@@ -115,18 +115,15 @@ def _edge(kind, basis, rx, ry, h, w, face, x, y, ox, oy):
 
 
 @nb.njit(cache=True)
-def footprint_axes(src, dst, m, face, x, y, closed=False):
+def footprint_axes(src, dst, m, face, x, y):
     """The edge vectors of output texel ``(face, x, y)`` in the source's pixel
     axes: ``(a0, b0)`` for the output's x edge and ``(a1, b1)`` for its y edge,
     in level-0 source texels along the source's x and y, and the source
     texel coordinates ``(px, py)`` of its centre.
 
     The texel's edge vectors ``t`` (in the source frame) are written in the
-    source's pixel axes ``e = ∂d/∂x, ∂d/∂y`` by least squares.  With
-    ``closed`` and a lat-long source, ``e`` comes from the centre's direction
-    in closed form (:func:`_latlong_edges`): the same vectors to rounding,
-    without four evaluations of the map's trigonometry; the plan keeps the
-    evaluations (``closed=False``), so that its grids stay what they were.
+    source's pixel axes ``e = ∂d/∂x, ∂d/∂y`` by least squares (the streamed
+    pass has them in closed form: :func:`lightprobe.kernels.stream.source_axes`).
     """
     sk, sb, srx, sry, _, sh, sw = src
     dk, db, drx, dry, _, dh, dw = dst
@@ -138,12 +135,8 @@ def footprint_axes(src, dst, m, face, x, y, closed=False):
     qx, qy, qz = rotate(m, cx, cy, cz)
     sf, su, sv = to_uv(sk, sb, qx, qy, qz)
     px, py = to_index(su, sw, srx), to_index(sv, sh, sry)
-    st = math.sqrt(qx * qx + qz * qz)
-    if closed and sk == LATLONG and st > 1e-9:
-        ex, ey, ez, fx, fy, fz = _latlong_edges(srx, sry, sh, sw, qx, qy, qz, st)
-    else:
-        ex, ey, ez = _edge(sk, sb, srx, sry, sh, sw, sf, px, py, 0.5, 0.0)
-        fx, fy, fz = _edge(sk, sb, srx, sry, sh, sw, sf, px, py, 0.0, 0.5)
+    ex, ey, ez = _edge(sk, sb, srx, sry, sh, sw, sf, px, py, 0.5, 0.0)
+    fx, fy, fz = _edge(sk, sb, srx, sry, sh, sw, sf, px, py, 0.0, 0.5)
     g11 = ex * ex + ey * ey + ez * ez
     g22 = fx * fx + fy * fy + fz * fz
     g12 = ex * fx + ey * fy + ez * fz
@@ -218,7 +211,7 @@ def axes_grid(src, a0, b0, a1, b1, kmax, nmax, slack, nlev):
 
 
 @nb.njit(cache=True, inline="always")
-def texel_grid(src, dst, m, g, rim_min, kmax, nmax, slack, nlev, closed=False):
+def texel_grid(src, dst, m, g, rim_min, kmax, nmax, slack, nlev):
     """Level, sample grid ``kx x ky`` and number of valid samples of output
     texel ``g`` (of positive solid angle), and its footprint's edge vectors
     and centre ``(a0, b0, a1, b1, px, py)`` (:func:`footprint_axes`).
@@ -226,13 +219,12 @@ def texel_grid(src, dst, m, g, rim_min, kmax, nmax, slack, nlev, closed=False):
     Level ``ℓ`` is the finest at which ``kmax`` samples span the thinnest
     width and ``nmax`` the whole footprint; the grid then spaces its samples
     at most one level-``ℓ`` texel apart along each output axis (less
-    ``slack``: a tap's tent spans two texels).  ``closed``: see
-    :func:`footprint_axes`.
+    ``slack``: a tap's tent spans two texels).
     """
     dk, db, drx, dry, _, dh, dw = dst
     has_rim = dk == SPHERE or dk == ANGULAR or dk == PARABOLOID
     face, y, x = g // (dh * dw), (g // dw) % dh, g % dw
-    axes = footprint_axes(src, dst, m, face, float(x), float(y), closed)
+    axes = footprint_axes(src, dst, m, face, float(x), float(y))
     lv, kx, ky = axes_grid(src, axes[0], axes[1], axes[2], axes[3], kmax, nmax, slack, nlev)
     if not direction_at(dk, db, drx, dry, dh, dw, face, float(x), float(y))[3]:
         kx, ky = max(kx, rim_min), max(ky, rim_min)  # the rim crosses it

@@ -146,7 +146,7 @@ def stream_counts(lo, hi, src, dst, m, t0, dst_area, grid_args, lev, nx, ny, cnt
     2^(ℓ + a), |b0| / 2^ℓ) - slack⌉`` and ``ky`` likewise, so a footprint ``w x
     h`` texels takes about ``ASPECT h²`` samples, not ``w h``.  Where the
     halvings are used, the footprint's source axes are in closed form
-    (:func:`~lightprobe.kernels.plan.footprint_axes`).
+    (:func:`source_axes`).
     """
     use = rips.tab.shape[0] > 0  # column-halved levels: a lat-long source
     dh, dw = dst[5], dst[6]
@@ -176,7 +176,7 @@ def _count_texel(t, fyx, src, dst, m, t0, dst_area, grid_args, lev, nx, ny, cnt,
         rips.a[t], rips.kx[t], rips.ky[t] = AREA, 1, 1
         return
     if not math.isfinite(a0):  # on a pole: the plan's evaluations
-        lv, kx, ky, n, axes = texel_grid(src, dst, m, g, rim_min, kmax, nmax, slack, nlev, use)
+        lv, kx, ky, n, axes = texel_grid(src, dst, m, g, rim_min, kmax, nmax, slack, nlev)
     else:
         lv, kx, ky = axes_grid(src, a0, b0, a1, b1, kmax, nmax, slack, nlev)
         n, axes = kx * ky, (a0, b0, a1, b1, px, py)
@@ -314,8 +314,7 @@ def _face_yx(g, dh, dw):
 
 @nb.njit(cache=True, inline="always")
 def _next_texel(fyx, dh, dw):
-    """:func:`_face_yx` of the texel after ``fyx`` (no divisions: a texel's
-    three integer divisions cost more than its area tap's arithmetic)."""
+    """:func:`_face_yx` of the texel after ``fyx``, without its divisions."""
     face, y, x = fyx
     x += 1
     if x == dw:
@@ -527,8 +526,7 @@ def _area_texel(t, fyx, taps, values, mark, out, hit, acc):
     """
     src, dst, m, lw, lh, offsets = taps
     face, y, x = fyx
-    px, py, a0, b0, a1, b1 = source_axes(src, dst, m, face, x, y)
-    wx, wy = math.sqrt(a0 * a0 + a1 * a1), math.sqrt(b0 * b0 + b1 * b1)
+    px, py, wx, wy, _ = area_axes(src, dst, m, face, x, y)
     ix, x0, x1, x2 = _box_weights(px, wx)
     iy, y0, y1, y2 = _box_weights(py, wy)
     pitch = lw[0] + 2
