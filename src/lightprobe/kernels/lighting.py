@@ -650,7 +650,7 @@ def power_band(i0, i1, normals, src, rule, cand, near, out):
     them, not by arithmetic), and a child outside one normal's band adds its
     exact, negligible weight.  No table: with ``t = 1 − n·l``,
     ``ln(n·l) = −(t + t²/2 + … + t⁸/8)`` and
-    ``(n·l)^s = (1 + u + u²/2 + u³/6 + u⁴/24)^4096``, ``u = s ln(n·l) / 4096``
+    ``(n·l)^s = (1 + u + u²/2 + … + u⁵/120)^256``, ``u = s ln(n·l) / 256``
     (the accuracy is argued where the rule is made:
     ``lightprobe.lighting.convolve._series_power``); the terms vectorise.
     """
@@ -659,7 +659,7 @@ def power_band(i0, i1, normals, src, rule, cand, near, out):
     cx, cy, cz = src.cd[0], src.cd[1], src.cd[2]
     g_n = src.g_n
     b_lo, b_hi = np.float32(rule.band_lo), np.float32(rule.band_hi)
-    pw, one, zero = np.float32(rule.power / 4096.0), np.float32(1.0), np.float32(0.0)
+    pw, one, zero = np.float32(rule.power / 256.0), np.float32(1.0), np.float32(0.0)
     acc = np.empty((4, 4), np.float32)
     for i in range(i0, i1, 4):
         last = min(i + 3, i1 - 1)  # a short group repeats its last normal
@@ -741,13 +741,13 @@ def power_band(i0, i1, normals, src, rule, cand, near, out):
 
 @nb.njit(cache=True, fastmath=True, inline="always")
 def _power_weight(t, pw, one):
-    """``(1 − t)^s`` by the series of :func:`power_band` (``pw = s / 4096``)."""
+    """``(1 − t)^s`` by the series of :func:`power_band` (``pw = s / 256``)."""
     f32 = np.float32
     u = t * (f32(0.2) + t * (f32(1 / 6) + t * (f32(1 / 7) + t * f32(0.125))))
     u = -t * (one + t * (f32(0.5) + t * (f32(1 / 3) + t * (f32(0.25) + u)))) * pw
-    u = max(u, -one)  # far outside the series' range: 0.375^4096, nothing (never grows)
-    w = one + u * (one + u * (f32(0.5) + u * (f32(1 / 6) + u * f32(1 / 24))))
-    for _ in range(12):  # exp(s ln c) = exp(s ln c / 4096)^4096
+    u = max(u, -one)  # far outside the series' range: 0.367^256, nothing (never grows)
+    w = one + u * (one + u * (f32(0.5) + u * (f32(1 / 6) + u * (f32(1 / 24) + u * f32(1 / 120)))))
+    for _ in range(8):  # exp(s ln c) = exp(s ln c / 256)^256
         w *= w
     return w
 

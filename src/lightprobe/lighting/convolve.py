@@ -417,9 +417,12 @@ def _series_power(power, band, reach: float, heavy: bool, peak: float) -> float:
     texels may weigh ``(n·l)^s`` by series, else 0.
 
     ``power_band`` takes ``ln(1 − t) ≈ −(t + t²/2 + … + t⁸/8)`` (``t = 1 − n·l``,
-    error under ``t⁹/9``) and ``exp(u) = (1 + u + u²/2 + u³/6 + u⁴/24)^4096`` of
-    ``u = s ln(1 − t) / 4096`` (within the band ``s ln(n·l) ≥ −30``, so
-    ``|u| < 0.008`` and the error is under ``4096 u⁵/120``, 1e-9): right to
+    error under ``t⁹/9``) and ``exp(u) = (1 + u + u²/2 + … + u⁵/120)^256`` of
+    ``u = s ln(1 − t) / 256`` (where ``s ln(n·l) ≥ −30``, a weight above
+    ``e⁻³⁰`` of the peak, ``|u| < 0.12`` and the error is under
+    ``256 u⁶/720``, 1e-6; a smaller weight is off by less than itself; the
+    eight squarings multiply the float32 rounding of the polynomial by 256,
+    about 1.5e-5, where twelve multiplied it by 4096): right to
     ``s t⁹/9 ≤ 1e-6`` relative, checked at the farthest fine texel read (a
     band's edge plus ``2 reach``: a coarse texel's reach twice and the
     radius of a group of four normals twice, as they share their bands).
@@ -519,8 +522,11 @@ def _tiles(dirs: np.ndarray, valid: np.ndarray):
     th, tw = -(-h // _TILE), -(-w // _TILE)
     f, i, j = np.meshgrid(np.arange(f_n), np.arange(h), np.arange(w), indexing="ij")
     key = (((f * th + i // _TILE) * tw) + j // _TILE).ravel()
+    # within a tile, 2 x 2 quads of texels: the groups of four normals that
+    # power_band sums together are then as tight as they can be
+    quad = ((i % _TILE // 2 * (_TILE // 2) + j % _TILE // 2) * 4 + i % 2 * 2 + j % 2).ravel()
     keep = np.flatnonzero(valid.ravel())
-    order = keep[np.argsort(key[keep], kind="stable")]
+    order = keep[np.lexsort((quad[keep], key[keep]))]
     starts = np.flatnonzero(np.diff(key[order], prepend=-1))
     d = dirs.reshape(-1, 3)[order].astype(np.float64)
     tiles = np.r_[starts, len(d)].astype(np.int64)
