@@ -639,8 +639,37 @@ class NormalTiles(NamedTuple):
     low: np.ndarray
 
 
+class BandRungs(NamedTuple):
+    """Bands narrower than a cosine power's own that a tile may sum
+    (:func:`power_band`), each checked at every normal after its sum.
+
+    Rung ``k`` sums the children of the coarse texels with ``n·d ≥ lo[k]``
+    (``K`` rungs; the last is the lobe's own band, ``LobeRule.band_lo``,
+    taken without a check).  Per tile ``b``: a coarse texel with
+    ``axis·d < drop[b, k]`` (``(T, K)``) may hold a child that rung ``k``
+    drops at one of the tile's normals, and those with ``axis·d ≥ core[b]``
+    give the estimate of its least radiance.  ``dbound (K,)`` bounds
+    ``Σ K Ω`` over the children rung ``k`` drops at any normal, ``far``
+    ``Σ K E`` over those beyond the last rung's band.  Per coarse texel:
+    ``cmax (M,)`` the largest radiance ``Σ_c |L|`` among its children, ``crad
+    (M,)`` its mean radiance.  ``tol`` the relative error allowed, ``d_est``
+    ``∫ K dω``, ``lanes`` how many of the four lanes hold radiance.
+    """
+
+    lo: np.ndarray
+    drop: np.ndarray
+    core: np.ndarray
+    dbound: np.ndarray
+    far: float
+    cmax: np.ndarray
+    crad: np.ndarray
+    tol: float
+    d_est: float
+    lanes: int
+
+
 @nb.njit(cache=True, nogil=True, fastmath=True)
-def power_band(i0, i1, normals, src, rule, cand, near, out):
+def power_band(i0, i1, normals, src, rule, rungs, pick, lmax, cand, near, out):
     """The band sum of a cosine power ``K = (n·l)^s`` (``s = rule.power``) for
     the normals ``i0:i1`` of one tile, four at a time, into ``out (N, 4)``.
 
@@ -653,13 +682,23 @@ def power_band(i0, i1, normals, src, rule, cand, near, out):
     ``(n·l)^s = (1 + u + u²/2 + … + u⁵/120)^256``, ``u = s ln(n·l) / 256``
     (the accuracy is argued where the rule is made:
     ``lightprobe.lighting.convolve._series_power``); the terms vectorise.
+
+    The group sums rung ``pick`` of ``rungs`` (a :class:`BandRungs`) first:
+    its sums stand where, at each of the four normals, ``dbound ≤ tol Σ K Ω``
+    and ``lmax dbound + far ≤ tol Σ K LΩ`` (``lmax`` the largest radiance
+    the rung may drop within the last rung's band: the derivation is at
+    ``lightprobe.lighting.convolve._rungs``); else the group is summed
+    again over the last rung, the lobe's own band.
     """
     fx, fy, fz = src.fd[0], src.fd[1], src.fd[2]
     f0, f1, f2, f3 = src.fv[0], src.fv[1], src.fv[2], src.fv[3]
     cx, cy, cz = src.cd[0], src.cd[1], src.cd[2]
     g_n = src.g_n
-    b_lo, b_hi = np.float32(rule.band_lo), np.float32(rule.band_hi)
+    b_hi = np.float32(rule.band_hi)
     pw, one, zero = np.float32(rule.power / 256.0), np.float32(1.0), np.float32(0.0)
+    last_rung = rungs.lo.size - 1
+    tol, far, lanes = rungs.tol, rungs.far, rungs.lanes
+    bound = float(rungs.dbound[pick])
     acc = np.empty((4, 4), np.float32)
     for i in range(i0, i1, 4):
         last = min(i + 3, i1 - 1)  # a short group repeats its last normal
@@ -668,72 +707,87 @@ def power_band(i0, i1, normals, src, rule, cand, near, out):
         bx, by, bz = normals[ib, 0], normals[ib, 1], normals[ib, 2]
         qx, qy, qz = normals[ic, 0], normals[ic, 1], normals[ic, 2]
         dx, dy, dz = normals[id_, 0], normals[id_, 1], normals[id_, 2]
-        k_n = 0
-        for r in range(cand.size):
-            j = cand[r]
-            ca = ax * cx[j] + ay * cy[j] + az * cz[j]
-            cb = bx * cx[j] + by * cy[j] + bz * cz[j]
-            cc = qx * cx[j] + qy * cy[j] + qz * cz[j]
-            cd = dx * cx[j] + dy * cy[j] + dz * cz[j]
-            if (
-                (b_lo <= ca <= b_hi)
-                or (b_lo <= cb <= b_hi)
-                or (b_lo <= cc <= b_hi)
-                or (b_lo <= cd <= b_hi)
-            ):
-                near[k_n] = j
-                k_n += 1
-        acc[:] = zero
-        r = 0
-        while r < k_n:  # runs of consecutive near texels: their children are contiguous
-            e = r + 1
-            while e < k_n and near[e] == near[e - 1] + 1:
-                e += 1
-            k0, k1 = near[r] * g_n, (near[e - 1] + 1) * g_n
-            x, y, z = fx[k0:k1], fy[k0:k1], fz[k0:k1]
-            v0, v1, v2, v3 = f0[k0:k1], f1[k0:k1], f2[k0:k1], f3[k0:k1]
-            s00 = s01 = s02 = s03 = s10 = s11 = s12 = s13 = zero
-            s20 = s21 = s22 = s23 = s30 = s31 = s32 = s33 = zero
-            for k in range(k1 - k0):
-                px, py, pz = x[k], y[k], z[k]
-                wa = _power_weight(one - (ax * px + ay * py + az * pz), pw, one)
-                wb = _power_weight(one - (bx * px + by * py + bz * pz), pw, one)
-                wc = _power_weight(one - (qx * px + qy * py + qz * pz), pw, one)
-                wd = _power_weight(one - (dx * px + dy * py + dz * pz), pw, one)
-                u0, u1, u2, u3 = v0[k], v1[k], v2[k], v3[k]
-                s00 += wa * u0
-                s01 += wa * u1
-                s02 += wa * u2
-                s03 += wa * u3
-                s10 += wb * u0
-                s11 += wb * u1
-                s12 += wb * u2
-                s13 += wb * u3
-                s20 += wc * u0
-                s21 += wc * u1
-                s22 += wc * u2
-                s23 += wc * u3
-                s30 += wd * u0
-                s31 += wd * u1
-                s32 += wd * u2
-                s33 += wd * u3
-            acc[0, 0] += s00
-            acc[0, 1] += s01
-            acc[0, 2] += s02
-            acc[0, 3] += s03
-            acc[1, 0] += s10
-            acc[1, 1] += s11
-            acc[1, 2] += s12
-            acc[1, 3] += s13
-            acc[2, 0] += s20
-            acc[2, 1] += s21
-            acc[2, 2] += s22
-            acc[2, 3] += s23
-            acc[3, 0] += s30
-            acc[3, 1] += s31
-            acc[3, 2] += s32
-            acc[3, 3] += s33
-            r = e
+        rung = pick
+        for _ in range(2):  # the rung picked, then (where it does not hold) the last
+            b_lo = np.float32(rungs.lo[rung])
+            k_n = 0
+            for r in range(cand.size):
+                j = cand[r]
+                ca = ax * cx[j] + ay * cy[j] + az * cz[j]
+                cb = bx * cx[j] + by * cy[j] + bz * cz[j]
+                cc = qx * cx[j] + qy * cy[j] + qz * cz[j]
+                cd = dx * cx[j] + dy * cy[j] + dz * cz[j]
+                if (
+                    (b_lo <= ca <= b_hi)
+                    or (b_lo <= cb <= b_hi)
+                    or (b_lo <= cc <= b_hi)
+                    or (b_lo <= cd <= b_hi)
+                ):
+                    near[k_n] = j
+                    k_n += 1
+            acc[:] = zero
+            r = 0
+            while r < k_n:  # runs of consecutive near texels: their children are contiguous
+                e = r + 1
+                while e < k_n and near[e] == near[e - 1] + 1:
+                    e += 1
+                k0, k1 = near[r] * g_n, (near[e - 1] + 1) * g_n
+                x, y, z = fx[k0:k1], fy[k0:k1], fz[k0:k1]
+                v0, v1, v2, v3 = f0[k0:k1], f1[k0:k1], f2[k0:k1], f3[k0:k1]
+                s00 = s01 = s02 = s03 = s10 = s11 = s12 = s13 = zero
+                s20 = s21 = s22 = s23 = s30 = s31 = s32 = s33 = zero
+                for k in range(k1 - k0):
+                    px, py, pz = x[k], y[k], z[k]
+                    wa = _power_weight(one - (ax * px + ay * py + az * pz), pw, one)
+                    wb = _power_weight(one - (bx * px + by * py + bz * pz), pw, one)
+                    wc = _power_weight(one - (qx * px + qy * py + qz * pz), pw, one)
+                    wd = _power_weight(one - (dx * px + dy * py + dz * pz), pw, one)
+                    u0, u1, u2, u3 = v0[k], v1[k], v2[k], v3[k]
+                    s00 += wa * u0
+                    s01 += wa * u1
+                    s02 += wa * u2
+                    s03 += wa * u3
+                    s10 += wb * u0
+                    s11 += wb * u1
+                    s12 += wb * u2
+                    s13 += wb * u3
+                    s20 += wc * u0
+                    s21 += wc * u1
+                    s22 += wc * u2
+                    s23 += wc * u3
+                    s30 += wd * u0
+                    s31 += wd * u1
+                    s32 += wd * u2
+                    s33 += wd * u3
+                acc[0, 0] += s00
+                acc[0, 1] += s01
+                acc[0, 2] += s02
+                acc[0, 3] += s03
+                acc[1, 0] += s10
+                acc[1, 1] += s11
+                acc[1, 2] += s12
+                acc[1, 3] += s13
+                acc[2, 0] += s20
+                acc[2, 1] += s21
+                acc[2, 2] += s22
+                acc[2, 3] += s23
+                acc[3, 0] += s30
+                acc[3, 1] += s31
+                acc[3, 2] += s32
+                acc[3, 3] += s33
+                r = e
+            if rung == last_rung:
+                break
+            held = True
+            for q in range(last - i + 1):
+                n_in = 0.0
+                for ch in range(lanes):
+                    n_in += acc[q, ch]
+                d_in = float(acc[q, 3])
+                held = held and bound <= tol * d_in and lmax * bound + far <= tol * n_in
+            if held:
+                break
+            rung = last_rung  # the lobe's own band, which holds everywhere
         for q in range(last - i + 1):
             for ch in range(4):
                 out[i + q, ch] = acc[q, ch]
@@ -752,12 +806,43 @@ def _power_weight(t, pw, one):
     return w
 
 
+@nb.njit(cache=True, nogil=True)
+def _pick_rung(b, tx, ty, tz, cx, cy, cz, cand, rungs, lmax):
+    """The narrowest rung of ``rungs`` (a :class:`BandRungs`) that tile ``b``
+    (axis ``t``) can expect to hold, and the largest radiance it may drop
+    (``lmax`` scratch ``(K,)``): over the tile's candidates ``cand``, the
+    largest child radiance of those a rung may drop and the least mean
+    radiance of those in the lobe's core (an estimate of its sum's radiance,
+    with half the tolerance to spare; :func:`power_band` checks the sums)."""
+    last = rungs.lo.size - 1
+    if last == 0:
+        return 0, 0.0
+    lmax[:] = 0.0
+    floor = 3e38
+    core = rungs.core[b]
+    for r in range(cand.size):
+        j = cand[r]
+        c = tx * cx[j] + ty * cy[j] + tz * cz[j]
+        if c >= core:
+            floor = min(floor, float(rungs.crad[j]))
+        for k in range(last):
+            if c < rungs.drop[b, k]:
+                lmax[k] = max(lmax[k], rungs.cmax[j])
+    want = 0.5 * rungs.tol * rungs.d_est
+    for k in range(last):
+        bound = float(rungs.dbound[k])
+        if bound <= want and float(lmax[k]) * bound + rungs.far <= want * floor:
+            return k, float(lmax[k])
+    return last, 0.0
+
+
 @nb.njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
-def lobe_sum(lo, hi, nt, src, rule, out):
+def lobe_sum(lo, hi, nt, src, rule, rungs, out):
     """Two-scale lobe sum ``Σ_j K(n·d_j) v_j`` for the normals of tiles
     ``lo:hi`` of ``nt`` (a :class:`NormalTiles`), ``v = (LΩ, LΩ, LΩ, Ω)``,
     into ``out (N, 4)``; ``src`` a :class:`LobeTexels`, ``rule`` a
-    :class:`LobeRule`.
+    :class:`LobeRule`, ``rungs`` a :class:`BandRungs` (a cosine power's band
+    by series: :func:`power_band`).
 
     Two scales (``rule.far``): a coarse texel within ``n·d > cos0`` is summed
     over its children, a farther one as itself, unless the horizon may cross
@@ -791,6 +876,7 @@ def lobe_sum(lo, hi, nt, src, rule, out):
     m_n = cx.size
     near = np.empty(m_n, np.int64)
     cand = np.empty(m_n, np.int64)
+    rung_max = np.empty(rungs.lo.size, np.float32)
     for b in range(lo, hi):
         tx, ty, tz = nt.axis[b, 0], nt.axis[b, 1], nt.axis[b, 2]
         t_cut, t_low = nt.cut[b], nt.low[b]
@@ -805,7 +891,11 @@ def lobe_sum(lo, hi, nt, src, rule, out):
                 cand[t_n] = j
                 t_n += 1
         if rule.power > 0.0 and not rule.far:
-            power_band(starts[b], starts[b + 1], normals, src, rule, cand[:t_n], near, out)
+            pick, lmax = _pick_rung(b, tx, ty, tz, cx, cy, cz, cand[:t_n], rungs, rung_max)
+            power_band(
+                starts[b], starts[b + 1], normals, src, rule, rungs, pick, lmax, cand[:t_n],
+                near, out,
+            )  # fmt: skip
             continue
         for i in range(starts[b], starts[b + 1]):
             nx, ny, nz = normals[i, 0], normals[i, 1], normals[i, 2]

@@ -76,13 +76,16 @@ class SourceBins(NamedTuple):
     ``sizes`` maps a face size ``n`` to ``(val (6, n, n, C + 1), wd (6, n, n, 4))``
     float64: per texel ``(Σ LΩ..., ΣΩ)`` and ``(Σ w d, Σ w)``; ``lo``, ``hi``
     ``(C,)`` the least and largest radiance per channel; ``energy`` maps ``n``
-    to ``(Σ_texels Σ_c |LΩ|, min over texels of Σ_c |LΩ| / Ω)``.
+    to ``(Σ_texels Σ_c |LΩ|, min over texels of Σ_c |LΩ| / Ω)``; ``reach`` the
+    largest angle from an input texel's centre to a point of it (inf where
+    not known: :func:`_texel_reach`).
     """
 
     sizes: dict
     lo: np.ndarray
     hi: np.ndarray
     energy: dict
+    reach: float = np.inf
 
 
 def source_bins(src: EnvMap, size: int | None = None) -> SourceBins:
@@ -112,7 +115,23 @@ def source_bins(src: EnvMap, size: int | None = None) -> SourceBins:
             break
         n //= 2
         val, wd = _halve(val), _halve(wd)
-    return SourceBins(out, lo, hi, energy)
+    return SourceBins(out, lo, hi, energy, _texel_reach(src))
+
+
+def _texel_reach(src: EnvMap) -> float:
+    """The largest angle from a texel's centre to a point of it: a lat-long
+    texel's half diagonal at the equator, ``√((π/2H)² + (π/W)²)`` (the
+    metric is ``dθ² + sin²θ dφ²``), a cube texel's at the face centre,
+    under ``√2 / n``; inf for other maps (no rungs, :func:`_rungs`)."""
+    proj = src.projection
+    _, h, w = src.shape
+    if tuple(proj.pixel_rule) != ("centre", "centre"):
+        return np.inf
+    if proj.name == "latlong":
+        return float(np.hypot(np.pi / (2 * h), np.pi / w))
+    if proj.name == "cube":
+        return float(np.sqrt(2.0) / h)
+    return np.inf
 
 
 def _halve(a: np.ndarray) -> np.ndarray:
@@ -356,24 +375,16 @@ def direct(
     if not (np.isfinite(fd_t).all() and np.isfinite(cd_t).all() and np.isfinite(normals).all()):
         raise LightprobeError("the lobe sum needs finite directions (a NaN or Inf in the map?)")
     nt = kl.NormalTiles(normals, tiles, t_dir, t_cut.astype(f32), t_lo.astype(f32))
-    rule = kl.LobeRule(
-        tab,
-        lap,
-        band is None,
-        float(cos0),
-        b_lo,
-        b_hi,
-        float(rim),
-        rim_k,
-        bool(heavy),
-        _series_power(
-            power,
-            band,
-            reach + _group_radius(normals, tiles) if band is not None else 0.0,
-            heavy,
-            peak,
-        ),
+    series = _series_power(
+        power, band, reach + _group_radius(normals, tiles) if band is not None else 0.0, heavy, peak
     )
+    rule = kl.LobeRule(
+        tab, lap, band is None, float(cos0), b_lo, b_hi, float(rim), rim_k, bool(heavy), series
+    )
+    if series and np.all(lo >= 0) and np.isfinite(bins.reach):
+        rungs = _rungs(table, band, fine, bins.reach, reach, t_rad, fv, cv, energy, b_lo, series)
+    else:
+        rungs = _one_rung(len(tiles) - 1, b_lo)
     out = np.zeros((dirs[..., 0].size, c_n), np.float32)
     sums = np.empty((len(normals), 4), np.float32)
     fsig = np.sqrt(2 * fs).reshape(-1).astype(f32)  # deviation of n·d across a texel
@@ -390,7 +401,8 @@ def direct(
             fsig,
             g * g,
         )
-        threads(kl.lobe_sum, len(tiles) - 1, nt, src, rule, sums, grain=1)
+        lanes = rungs._replace(lanes=len(ch))
+        threads(kl.lobe_sum, len(tiles) - 1, nt, src, rule, lanes, sums, grain=1)
         den = np.where(sums[:, 3:] > 0, sums[:, 3:], np.inf)
         # A mean under non-negative weights: within the source's range (which
         # also keeps a FLT_MAX texel's neighbourhood finite after the rounding).
@@ -410,6 +422,105 @@ def _group_radius(normals: np.ndarray, tiles: np.ndarray) -> float:
     )
     dots = np.sum(normals.astype(np.float64) * normals[first], axis=-1)
     return float(np.arccos(np.clip(dots.min(initial=1.0), -1, 1)))
+
+
+#: ``direct``: a cosine power's narrower bands (:func:`_rungs`) are made for tiles
+#: whose largest radiance near the band's edge is up to these multiples of their least.
+_RUNG_RATIOS = 3.0 ** np.arange(7)
+
+
+def _shell_bound(table: np.ndarray, theta: float, w: float) -> float:
+    """A bound of ``Σ K(n·d_j) Ω_j`` over the fine texels ``j`` whose centroids
+    lie farther than ``theta`` from ``n``, for any ``n``, where every input
+    texel (whose ``Ω`` its fine texel holds) lies within ``w`` of that
+    centroid: the centroids fall in shells ``[θ + mw, θ + (m + 1)w]``, where
+    ``K ≤ K(θ + mw)`` (``K`` does not grow with the angle; the table's value
+    at the grid angle at or below it), and the input texels of a shell lie,
+    disjoint, in the shell widened by ``w`` each side:
+
+        Σ_m K(θ + mw) 2π (cos(θ + mw − w) − cos(θ + (m + 1)w + w)).
+    """
+    a = theta + w * np.arange(int(np.ceil((np.pi - theta) / w)) + 1)
+    a = a[a < np.pi]
+    k = table[np.searchsorted(THETA, a, side="right") - 1]
+    area = np.cos(np.maximum(a - w, 0.0)) - np.cos(np.minimum(a + 2 * w, np.pi))
+    return float(np.sum(k * 2 * np.pi * area))
+
+
+def _rungs(table, band, fine, reach_in, reach, t_rad, fv, cv, energy, b_lo, power):
+    """Bands narrower than the cosine power's own ``band`` for the tiles that
+    can take one, and what :func:`lightprobe.kernels.lighting.power_band` checks
+    each against (a :class:`~lightprobe.kernels.lighting.BandRungs`).
+
+    Derivation.  The own band ``[0, θg]`` (:func:`_band`) holds for every
+    texel from the map's energy and dimmest texel alone.  A narrower one,
+    ``[0, θ_k]``, drops more fine texels at a normal ``n``: with ``N = Σ K LΩ``
+    and ``D = Σ K Ω`` split into the texels summed (``in``) and dropped
+    (``out``), the sum's relative change is
+
+        (N_in / D_in) / (N / D) − 1 = (D_out/D_in − N_out/N_in) / (1 + N_out/N_in),
+
+    at most ``max(D_out/D_in, N_out/N_in)`` in size.  ``D_out`` is at most
+    ``dbound_k`` (:func:`_shell_bound` from ``θ_k``; an input texel lies within
+    ``w = 2√2/fine + reach_in`` of its fine texel's centroid: the fine cube
+    texel's diameter and the input texel's reach).  ``N_out`` is at most
+    ``L_k dbound_k + K(θg) E``: ``L_k`` the largest radiance ``Σ_c |L|`` of a
+    fine texel the rung may drop within ``θg`` (over the coarse texels of
+    the tile's candidates with a child past ``θ_k`` from one of its normals:
+    ``θ > θ_k − ρ − r_t``, ``ρ`` a coarse texel's reach, ``r_t`` the tile's
+    radius), ``E`` the map's energy beyond ``θg``.  So where, at a normal,
+    ``dbound_k ≤ tol D_in`` and ``L_k dbound_k + K(θg) E ≤ tol N_in`` with its
+    own sums (``tol`` = ``_BAND_TOL``), the narrower band is off by at most
+    ``tol`` there, as the own band is; ``power_band`` checks exactly that
+    for each group of four normals and sums the group again over the own
+    band where it fails.  The rung a tile tries is estimated from its
+    least coarse radiance near the lobe's axis (the check is what holds).
+    Non-negative radiance only (``N_in`` bounds it below).
+    """
+    f32 = np.float32
+    theta_g = band[1]
+    norm = float(np.sum(_theta_density(table)) * THETA[1])
+    w = 2 * np.sqrt(2.0) / fine + reach_in
+    grid = np.linspace(0.0, theta_g, 97)[1:-1]
+    bounds = np.array([_shell_bound(table, t, w) for t in grid])
+    picks = sorted(
+        {
+            int(np.argmax(ok))
+            for r in _RUNG_RATIOS
+            if (ok := bounds <= 0.5 * _BAND_TOL * norm / r).any()
+        }
+    )
+    theta = grid[picks]
+    c_n = cv.shape[-1] - 1
+    e_fine = np.sum(np.abs(fv[..., :c_n]), axis=-1)
+    omega = fv[..., c_n]
+    cmax = np.max(np.where(omega > 0, e_fine / np.where(omega > 0, omega, 1.0), 0.0), axis=1)
+    crad = np.where(cv[:, c_n] > 0, energy / np.where(cv[:, c_n] > 0, cv[:, c_n], 1.0), 0.0)
+    edge = theta[None, :] - reach - t_rad[:, None] - 1e-3
+    drop = np.where(edge > 0, np.cos(np.maximum(edge, 0.0)), 2.0)
+    k_g = table[np.searchsorted(THETA, theta_g, side="right") - 1]
+    return kl.BandRungs(
+        np.r_[np.cos(theta + reach + 1e-3), b_lo].astype(f32),
+        np.c_[drop, np.zeros(len(t_rad))].astype(f32),
+        np.cos(np.minimum(1 / np.sqrt(power) + t_rad, np.pi)).astype(f32),
+        np.r_[bounds[picks] * (1 + 1e-4), 0.0].astype(f32),
+        float(k_g * np.sum(energy, dtype=np.float64)),
+        cmax.astype(f32),
+        crad.astype(f32),
+        _BAND_TOL,
+        norm,
+        3,
+    )
+
+
+def _one_rung(tiles: int, b_lo: float):
+    """:class:`~lightprobe.kernels.lighting.BandRungs` of the lobe's own band alone."""
+    f32 = np.float32
+    one = np.zeros(1, f32)
+    return kl.BandRungs(
+        np.array([b_lo], f32), np.zeros((tiles, 1), f32), np.zeros(tiles, f32), one, 0.0,
+        one, one, _BAND_TOL, 1.0, 3,
+    )  # fmt: skip
 
 
 def _series_power(power, band, reach: float, heavy: bool, peak: float) -> float:
