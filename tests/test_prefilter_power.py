@@ -1,4 +1,4 @@
-"""The cosine-power band sum without the table (``kernels.lighting.power_band``)
+"""The cosine-power band sum without the table (``kernels.lobes.power_band``)
 and the grid check's histogram, against independent sums."""
 
 import numpy as np

@@ -1,5 +1,5 @@
 """A cosine power's narrower bands (``convolve._rungs``, checked at every normal
-by ``kernels.lighting.power_band``) against float64 brute force, on a map
+by ``kernels.lobes.power_band``) against float64 brute force, on a map
 whose sun a band chosen without the check would drop."""
 
 import numpy as np

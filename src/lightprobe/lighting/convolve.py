@@ -20,10 +20,9 @@ import numpy as np
 
 from ..envmap import EnvMap
 from ..errors import LightprobeError
-from ..kernels import lighting as kl
+from ..kernels import lobes as klobe
 from ..parallel import threads
 from ..projections import get_projection
-from .brdf_lut import hammersley
 from .source import abs_sum, cube_bins
 
 #: The angles ``θ`` from ``n`` on which lobes are tabulated.
@@ -269,7 +268,7 @@ def direct(
     reach): a cosine power's cap of a few degrees, a sheen's ring.  A cosine
     power ``K = (n·l)^s`` (``power``; :func:`_series_power` says where) is
     summed there four normals at a time and without the table
-    (:func:`lightprobe.kernels.lighting.power_band`).
+    (:func:`lightprobe.kernels.lobes.power_band`).
     Normalising by the same sum over ``Ω`` keeps a constant map constant:
 
         L̃(n) = Σ_j w_j (LΩ)_j / Σ_j w_j Ω_j,
@@ -374,11 +373,11 @@ def direct(
     # The kernel turns n·d into a table index: every direction must be finite.
     if not (np.isfinite(fd_t).all() and np.isfinite(cd_t).all() and np.isfinite(normals).all()):
         raise LightprobeError("the lobe sum needs finite directions (a NaN or Inf in the map?)")
-    nt = kl.NormalTiles(normals, tiles, t_dir, t_cut.astype(f32), t_lo.astype(f32))
+    nt = klobe.NormalTiles(normals, tiles, t_dir, t_cut.astype(f32), t_lo.astype(f32))
     series = _series_power(
         power, band, reach + _group_radius(normals, tiles) if band is not None else 0.0, heavy, peak
     )
-    rule = kl.LobeRule(
+    rule = klobe.LobeRule(
         tab, lap, band is None, float(cos0), b_lo, b_hi, float(rim), rim_k, bool(heavy), series
     )
     if series and np.all(lo >= 0) and np.isfinite(bins.reach):
@@ -391,7 +390,7 @@ def direct(
     for c0 in range(0, c_n, 3):
         ch = list(range(c0, min(c0 + 3, c_n)))
         pick = ch + [c_n] * (4 - len(ch))  # pad with Ω, the last lane is Ω
-        src = kl.LobeTexels(
+        src = klobe.LobeTexels(
             cd_t,
             np.ascontiguousarray(cv[:, pick].T, f32),
             cs.astype(f32),
@@ -402,7 +401,7 @@ def direct(
             g * g,
         )
         lanes = rungs._replace(lanes=len(ch))
-        threads(kl.lobe_sum, len(tiles) - 1, nt, src, rule, lanes, sums, grain=1)
+        threads(klobe.lobe_sum, len(tiles) - 1, nt, src, rule, lanes, sums, grain=1)
         den = np.where(sums[:, 3:] > 0, sums[:, 3:], np.inf)
         # A mean under non-negative weights: within the source's range (which
         # also keeps a FLT_MAX texel's neighbourhood finite after the rounding).
@@ -414,7 +413,7 @@ def direct(
 def _group_radius(normals: np.ndarray, tiles: np.ndarray) -> float:
     """The largest angle from the first of a group of normals to another, for
     the groups of four consecutive normals of each tile that
-    :func:`lightprobe.kernels.lighting.power_band` sums together."""
+    :func:`lightprobe.kernels.lobes.power_band` sums together."""
     count = np.diff(tiles)
     first = (
         np.repeat(tiles[:-1], count)
@@ -449,8 +448,8 @@ def _shell_bound(table: np.ndarray, theta: float, w: float) -> float:
 
 def _rungs(table, band, fine, reach_in, reach, t_rad, fv, cv, energy, b_lo, power):
     """Bands narrower than the cosine power's own ``band`` for the tiles that
-    can take one, and what :func:`lightprobe.kernels.lighting.power_band` checks
-    each against (a :class:`~lightprobe.kernels.lighting.BandRungs`).
+    can take one, and what :func:`lightprobe.kernels.lobes.power_band` checks
+    each against (a :class:`~lightprobe.kernels.lobes.BandRungs`).
 
     Derivation.  The own band ``[0, θg]`` (:func:`_band`) holds for every
     texel from the map's energy and dimmest texel alone.  A narrower one,
@@ -499,7 +498,7 @@ def _rungs(table, band, fine, reach_in, reach, t_rad, fv, cv, energy, b_lo, powe
     edge = theta[None, :] - reach - t_rad[:, None] - 1e-3
     drop = np.where(edge > 0, np.cos(np.maximum(edge, 0.0)), 2.0)
     k_g = table[np.searchsorted(THETA, theta_g, side="right") - 1]
-    return kl.BandRungs(
+    return klobe.BandRungs(
         np.r_[np.cos(theta + reach + 1e-3), b_lo].astype(f32),
         np.c_[drop, np.zeros(len(t_rad))].astype(f32),
         np.cos(np.minimum(1 / np.sqrt(power) + t_rad, np.pi)).astype(f32),
@@ -514,17 +513,17 @@ def _rungs(table, band, fine, reach_in, reach, t_rad, fv, cv, energy, b_lo, powe
 
 
 def _one_rung(tiles: int, b_lo: float):
-    """:class:`~lightprobe.kernels.lighting.BandRungs` of the lobe's own band alone."""
+    """:class:`~lightprobe.kernels.lobes.BandRungs` of the lobe's own band alone."""
     f32 = np.float32
     one = np.zeros(1, f32)
-    return kl.BandRungs(
+    return klobe.BandRungs(
         np.array([b_lo], f32), np.zeros((tiles, 1), f32), np.zeros(tiles, f32), one, 0.0,
         one, one, _BAND_TOL, 1.0, 3,
     )  # fmt: skip
 
 
 def _series_power(power, band, reach: float, heavy: bool, peak: float) -> float:
-    """``s`` for :class:`~lightprobe.kernels.lighting.LobeRule` where the band's fine
+    """``s`` for :class:`~lightprobe.kernels.lobes.LobeRule` where the band's fine
     texels may weigh ``(n·l)^s`` by series, else 0.
 
     ``power_band`` takes ``ln(1 − t) ≈ −(t + t²/2 + … + t⁸/8)`` (``t = 1 − n·l``,
@@ -677,6 +676,7 @@ def fis(src: EnvMap, table: np.ndarray, proj, shape, samples: int) -> EnvMap:
         L̃(n) = (1/N) Σ_k L_clip(l_k, lod_k) + Σ_j K(n·d_j) E_j Ω_j / ∫ K dω.
     """
     from .. import resample as rs  # the conversion's module: the other methods need none of it
+    from ..kernels import lighting as kl
 
     cube = src.projection
     cos_t, sin_t, phi, pdf = _samples(table, samples)
@@ -712,6 +712,8 @@ def fis(src: EnvMap, table: np.ndarray, proj, shape, samples: int) -> EnvMap:
 
 def _samples(table: np.ndarray, n: int):
     """``n`` directions in the lobe's frame with pdf ∝ K, and their pdf (per sr)."""
+    from .brdf_lut import hammersley  # its kernels are fis's alone
+
     dens = _theta_density(table)
     cdf = np.concatenate([[0], np.cumsum(0.5 * (dens[1:] + dens[:-1]) * np.diff(THETA))])
     total = cdf[-1]
@@ -724,6 +726,8 @@ def _samples(table: np.ndarray, n: int):
 def exact(src: EnvMap, normals: np.ndarray, table: np.ndarray) -> np.ndarray:
     """Brute-force ``Σ_j L_j K(∠(n, d_j)) Ω_j / Σ_j K Ω_j`` over every texel ``j`` of the
     cube ``src``, at its centre, in float64: the reference, ``(N, C)``."""
+    from ..kernels import lighting as kl  # beside the conversion's kernels: not direct's
+
     out = np.zeros((len(normals), src.channels))
     threads(
         kl.lobe_convolve,
