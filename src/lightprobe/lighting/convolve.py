@@ -277,12 +277,13 @@ def direct(
     cdf = np.cumsum(_theta_density(table))
     sizes = sorted(bins.sizes)
     fine = fine_size(table, sizes)
+    slopes = _slopes(table)
 
     # The coarse size that costs least per output texel: 6 s² coarse texels,
     # and the fine children of those within the near angle.  Small levels
     # afford the fine texels everywhere (one scale).
     def cost(s):
-        cap = (1 - np.cos(min(_near_angle(table, 2.0 / s)[0], np.pi))) / 2
+        cap = (1 - np.cos(min(_near_angle(slopes, 2.0 / s)[0], np.pi))) / 2
         return 6 * s * s + 6 * cap * fine * fine
 
     options = [s for s in sizes if fine % s == 0 and s >= min(8, fine)]
@@ -290,7 +291,7 @@ def direct(
     # A lobe to be opened up to the horizon's band (Charlie's sheen) gains
     # little from coarse texels, and the rim rule, made for lobes that fade
     # towards the horizon, loses accuracy on it (4 % RMS measured): one scale.
-    whole = _near_angle(table, 2.0 / coarse)[1]
+    whole = _near_angle(slopes, 2.0 / coarse)[1]
     if 6 * dirs[..., 0].size * fine * fine <= _BRUTE or whole:
         coarse = fine
     two_scale_cost = cost(coarse) if coarse != fine else 6.0 * fine * fine
@@ -322,7 +323,7 @@ def direct(
     # where the rim rule below decides
     heavy = _heavy(cdf, width)
     if band is None:
-        theta0 = _near_angle(table, width)[0]
+        theta0 = _near_angle(slopes, width)[0]
         cos0 = np.cos(theta0) if theta0 < np.pi else -2.0
         rim = np.sin(0.75 * width) if heavy else 0.0  # a coarse texel's reach from its centroid
         # K within a reach of the horizon, over _RIM_TOL: a straddler whose energy
@@ -594,9 +595,37 @@ def _band_cost(band, coarse: int, fine: int, cdf: np.ndarray | None = None) -> f
     )
 
 
-def _near_angle(table: np.ndarray, width: float) -> float:
+class _Slopes(NamedTuple):
+    """What :func:`_near_angle` reads of a lobe, for any width: ``K`` and
+    ``|dK/dθ|``, the same of ``K / n·l`` (``bare``), where ``K`` is
+    significant (``sig``) and where the gradient sees no cut-off (``up``)."""
+
+    table: np.ndarray
+    slope: np.ndarray
+    bare: np.ndarray
+    bare_slope: np.ndarray
+    sig: np.ndarray
+    up: np.ndarray
+
+
+def _slopes(table: np.ndarray) -> _Slopes:
+    """:class:`_Slopes` of ``table`` (on :data:`THETA`)."""
+    live = THETA < np.pi / 2 - THETA[2]
+    bare = np.where(live, table / np.maximum(np.cos(THETA), 1e-300), 0.0)
+    return _Slopes(
+        table,
+        np.abs(np.gradient(table, THETA)),
+        bare,
+        np.abs(np.gradient(bare, THETA)),
+        table > 1e-7 * table.max(),
+        THETA < np.pi / 2 - THETA[4],
+    )
+
+
+def _near_angle(lobe: _Slopes, width: float) -> float:
     """The angle from ``n`` within which coarse texels of ``width`` are opened,
-    and whether the lobe varies too fast to stay coarse inside the horizon's band.
+    and whether the lobe (its :class:`_Slopes`) varies too fast to stay
+    coarse inside the horizon's band.
 
     Coarse texels only where K changes by at most 1/_NEAR of itself across
     one (4/θ for a GGX tail: from _NEAR widths out) or is negligible, up to
@@ -607,13 +636,9 @@ def _near_angle(table: np.ndarray, width: float) -> float:
     weight is a ring just above it) is opened up to it.
     """
     band = 1.5 * width
-    sig = table > 1e-7 * table.max()
-    slope = np.abs(np.gradient(table, THETA)) * width
-    bad = (slope > 4 / _NEAR * table) & sig & (THETA < np.pi / 2 - band)
-    live = THETA < np.pi / 2 - THETA[2]
-    bare = np.where(live, table / np.maximum(np.cos(THETA), 1e-300), 0.0)
-    up = THETA < np.pi / 2 - THETA[4]  # where the gradient sees no cut-off
-    slope = np.abs(np.gradient(bare, THETA)) * width
+    sig, up, bare = lobe.sig, lobe.up, lobe.bare
+    bad = (lobe.slope * width > 4 / _NEAR * lobe.table) & sig & (THETA < np.pi / 2 - band)
+    slope = lobe.bare_slope * width
     bad |= (slope > 4 / _NEAR * bare) & sig & up
     ring = (slope > bare / _NEAR) & sig & up & (THETA >= np.pi / 2 - band)
     last = THETA[np.nonzero(bad)[0][-1] + 1] if bad.any() else 0.0
@@ -635,8 +660,13 @@ def _tiles(dirs: np.ndarray, valid: np.ndarray):
     # within a tile, 2 x 2 quads of texels: the groups of four normals that
     # power_band sums together are then as tight as they can be
     quad = ((i % _TILE // 2 * (_TILE // 2) + j % _TILE // 2) * 4 + i % 2 * 2 + j % 2).ravel()
-    keep = np.flatnonzero(valid.ravel())
-    order = keep[np.lexsort((quad[keep], key[keep]))]
+    rank = key * _TILE**2 + quad  # distinct: the texel's place in that order
+    if h % _TILE == 0 and w % _TILE == 0 and valid.all():  # a permutation: no sort
+        order = np.empty(rank.size, np.int64)
+        order[rank] = np.arange(rank.size)
+    else:
+        keep = np.flatnonzero(valid.ravel())
+        order = keep[np.argsort(rank[keep])]
     starts = np.flatnonzero(np.diff(key[order], prepend=-1))
     d = dirs.reshape(-1, 3)[order].astype(np.float64)
     tiles = np.r_[starts, len(d)].astype(np.int64)

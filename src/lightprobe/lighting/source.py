@@ -167,8 +167,11 @@ def cube_bins(env: EnvMap, n: int) -> tuple[np.ndarray, np.ndarray]:
             wd[axis] += np.bincount(idx, w[part] * d[part, axis], cells)
         wd[3] += np.bincount(idx, w[part], cells)
     empty = wd[3] <= 0
-    if empty.any():
-        centre = cube.directions(cube.shape(n))[0].reshape(-1, 3)[empty]
+    if empty.any():  # the directions of these texels alone
+        face, rest = np.divmod(np.flatnonzero(empty), n * n)
+        y, x = np.divmod(rest, n)
+        u, v = cube.pixel_to_uv(x.astype(np.float64), y.astype(np.float64), cube.shape(n))
+        centre = cube.from_uv(face, u, v)[0]
         floor = 1e-6 * cube.solid_angles(cube.shape(n)).reshape(-1)[empty]
         wd[:3, empty] = (centre * floor[:, None]).T
         wd[3, empty] = floor
