@@ -135,3 +135,29 @@ def test_negative_radiance_keeps_the_lobes_own_band(offset, monkeypatch):
     dirs = cube.directions(cube.shape(32))[0]
     cv.direct(bins, pf.lobe_table("phongbrdf", POWER), dirs, np.ones(dirs.shape[:3], bool), POWER)
     assert len(made) == (1 if offset >= 0 else 0)
+
+
+@pytest.mark.parametrize("coarse", [16, 64])
+def test_blocks_find_every_candidate_a_full_scan_finds(coarse):
+    """A band's candidates found through blocks of coarse texels are those a
+    scan of every coarse texel finds (up to float32 ties at the edge)."""
+    from lightprobe.kernels import lobes as kb
+
+    cube = lp.get_projection("cube")
+    cd = np.ascontiguousarray(cube.directions(cube.shape(coarse))[0].reshape(-1, 3).T, np.float32)
+    rng = np.random.default_rng(7)
+    axes = rng.normal(size=(40, 3))
+    axes = (axes / np.linalg.norm(axes, axis=1, keepdims=True)).astype(np.float32)
+    near = rng.uniform(-0.2, 0.3, 40)  # no inner edge where negative
+    far = np.maximum(near, 0.0) + rng.uniform(0.05, 0.6, 40)
+    blocks = cv._blocks(coarse, near, far)
+    cut = np.where(near > 0, np.cos(np.maximum(near, 0)), 2.0).astype(np.float32)
+    low = np.cos(far).astype(np.float32)
+    cand = np.empty(cd.shape[1], np.int64)
+    for b, t in enumerate(axes):
+        c = t @ cd
+        found = cand[: kb._band_candidates(b, *t, *cd, low[b], cut[b], blocks, cand)]
+        want = np.flatnonzero((low[b] <= c) & (c <= cut[b]))
+        tie = np.minimum(np.abs(c - low[b]), np.abs(c - cut[b])) < 1e-6
+        assert np.all(np.diff(found) > 0)
+        assert set(found[~tie[found]]) == set(want[~tie[want]])

@@ -102,6 +102,20 @@ class NormalTiles(NamedTuple):
     low: np.ndarray
 
 
+class CoarseBlocks(NamedTuple):
+    """Blocks of ``r x r`` coarse texels that :func:`lobe_sum` tests before
+    their texels, in a band (``r`` 1: none): ``dir (3, B)`` float32 their
+    geometric centres on an ``n``² cube (``coarse = r n``); a block can hold a
+    tile's candidate only where ``low[b] ≤ axis·dir ≤ cut[b]``."""
+
+    dir: np.ndarray
+    low: np.ndarray
+    cut: np.ndarray
+    n: int
+    r: int
+    coarse: int
+
+
 class BandRungs(NamedTuple):
     """Bands narrower than a cosine power's own that a tile may sum
     (:func:`power_band`), each checked at every normal after its sum.
@@ -270,6 +284,35 @@ def _power_weight(t, pw, one):
 
 
 @nb.njit(cache=True, nogil=True)
+def _band_candidates(b, tx, ty, tz, cx, cy, cz, t_low, t_cut, blocks, cand):
+    """The coarse texels ``j`` with ``t_low ≤ t·d_j ≤ t_cut`` (tile ``b``, axis
+    ``t``) into ``cand``, in order, found within the :class:`CoarseBlocks`
+    that can hold one (``blocks.low[b] ≤ t·dir ≤ blocks.cut[b]``: the band
+    widened by a block's reach); their count."""
+    bx, by, bz = blocks.dir[0], blocks.dir[1], blocks.dir[2]
+    r, n, coarse = blocks.r, blocks.n, blocks.coarse
+    low, cut = blocks.low[b], blocks.cut[b]
+    t_n = 0
+    for s in range(bx.size):
+        c = tx * bx[s] + ty * by[s] + tz * bz[s]
+        if c < low or c > cut:
+            continue
+        f = s // (n * n)
+        y = (s - f * n * n) // n
+        x = s - f * n * n - y * n
+        for a in range(r):
+            row = (f * coarse + y * r + a) * coarse + x * r
+            for q in range(r):
+                j = row + q
+                c = tx * cx[j] + ty * cy[j] + tz * cz[j]
+                if t_low <= c <= t_cut:
+                    cand[t_n] = j
+                    t_n += 1
+    cand[:t_n].sort()  # runs of consecutive texels, as a scan in order finds them
+    return t_n
+
+
+@nb.njit(cache=True, nogil=True)
 def _pick_rung(b, tx, ty, tz, cx, cy, cz, cand, rungs, lmax):
     """The narrowest rung of ``rungs`` (a :class:`BandRungs`) that tile ``b``
     (axis ``t``) can expect to hold, and the largest radiance it may drop
@@ -300,12 +343,13 @@ def _pick_rung(b, tx, ty, tz, cx, cy, cz, cand, rungs, lmax):
 
 
 @nb.njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
-def lobe_sum(lo, hi, nt, src, rule, rungs, out):
+def lobe_sum(lo, hi, nt, src, rule, rungs, blocks, out):
     """Two-scale lobe sum ``Σ_j K(n·d_j) v_j`` for the normals of tiles
     ``lo:hi`` of ``nt`` (a :class:`NormalTiles`), ``v = (LΩ, LΩ, LΩ, Ω)``,
     into ``out (N, 4)``; ``src`` a :class:`LobeTexels`, ``rule`` a
     :class:`LobeRule`, ``rungs`` a :class:`BandRungs` (a cosine power's band
-    by series: :func:`power_band`).
+    by series: :func:`power_band`), ``blocks`` a :class:`CoarseBlocks` (a
+    band's candidates are looked for in the blocks that can hold one).
 
     Two scales (``rule.far``): a coarse texel within ``n·d > cos0`` is summed
     over its children, a farther one as itself, unless the horizon may cross
@@ -344,15 +388,18 @@ def lobe_sum(lo, hi, nt, src, rule, rungs, out):
         tx, ty, tz = nt.axis[b, 0], nt.axis[b, 1], nt.axis[b, 2]
         t_cut, t_low = nt.cut[b], nt.low[b]
         t_n = 0
-        for j in range(m_n):
-            c = tx * cx[j] + ty * cy[j] + tz * cz[j]
-            if rule.far:
-                keep = c > t_cut or abs(c) < t_low
-            else:
-                keep = t_low <= c <= t_cut
-            if keep:
-                cand[t_n] = j
-                t_n += 1
+        if not rule.far and blocks.r > 1:
+            t_n = _band_candidates(b, tx, ty, tz, cx, cy, cz, t_low, t_cut, blocks, cand)
+        else:
+            for j in range(m_n):
+                c = tx * cx[j] + ty * cy[j] + tz * cz[j]
+                if rule.far:
+                    keep = c > t_cut or abs(c) < t_low
+                else:
+                    keep = t_low <= c <= t_cut
+                if keep:
+                    cand[t_n] = j
+                    t_n += 1
         if rule.power > 0.0 and not rule.far:
             pick, lmax = _pick_rung(b, tx, ty, tz, cx, cy, cz, cand[:t_n], rungs, rung_max)
             power_band(

@@ -381,6 +381,8 @@ def direct(
     rule = klobe.LobeRule(
         tab, lap, band is None, float(cos0), b_lo, b_hi, float(rim), rim_k, bool(heavy), series
     )
+    blocks = _blocks(coarse, near_a - margin, far_b + margin) if band is not None else None
+    blocks = blocks or _blocks(1, margin, margin)
     if series and np.all(lo >= 0) and np.isfinite(bins.reach):
         rungs = _rungs(table, band, fine, bins.reach, reach, t_rad, fv, cv, energy, b_lo, series)
     else:
@@ -402,7 +404,7 @@ def direct(
             g * g,
         )
         lanes = rungs._replace(lanes=len(ch))
-        threads(klobe.lobe_sum, len(tiles) - 1, nt, src, rule, lanes, sums, grain=1)
+        threads(klobe.lobe_sum, len(tiles) - 1, nt, src, rule, lanes, blocks, sums, grain=1)
         den = np.where(sums[:, 3:] > 0, sums[:, 3:], np.inf)
         # A mean under non-negative weights: within the source's range (which
         # also keeps a FLT_MAX texel's neighbourhood finite after the rounding).
@@ -511,6 +513,28 @@ def _rungs(table, band, fine, reach_in, reach, t_rad, fv, cv, energy, b_lo, powe
         norm,
         3,
     )
+
+
+def _blocks(coarse: int, near: np.ndarray, far: np.ndarray):
+    """:class:`~lightprobe.kernels.lobes.CoarseBlocks` of 4 x 4 coarse texels
+    for a band of ``coarse``² faces whose tiles' candidates lie within the
+    angles ``[near, far]`` (per tile) of their axes, or None where the faces
+    are too small for blocks of 4.  A block's coarse centres lie within
+    ``_CENTRE_REACH`` over its face size of its own centre, so the band
+    widened by that (and 1e-3 for float32 dots) holds every block that
+    can hold a candidate."""
+    f32 = np.float32
+    if coarse < 16 or coarse % 4:
+        return None if coarse > 1 else klobe.CoarseBlocks(
+            np.zeros((3, 1), f32), np.zeros(len(near), f32), np.zeros(len(near), f32), 1, 1, 1
+        )  # fmt: skip
+    n = coarse // 4
+    cube = get_projection("cube")
+    centres = np.ascontiguousarray(cube.directions(cube.shape(n))[0].reshape(-1, 3).T, f32)
+    spread = _CENTRE_REACH / n + 1e-3
+    cut = np.where(near - spread > 0, np.cos(np.maximum(near - spread, 0.0)), 2.0)
+    low = np.where(far + spread < np.pi, np.cos(np.minimum(far + spread, np.pi)), -2.0)
+    return klobe.CoarseBlocks(centres, low.astype(f32), cut.astype(f32), n, 4, coarse)
 
 
 def _one_rung(tiles: int, b_lo: float):
