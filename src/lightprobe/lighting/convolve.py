@@ -268,7 +268,9 @@ def direct(
     reach): a cosine power's cap of a few degrees, a sheen's ring.  A cosine
     power ``K = (n·l)^s`` (``power``; :func:`_series_power` says where) is
     summed there four normals at a time and without the table
-    (:func:`lightprobe.kernels.lobes.power_band`).
+    (:func:`lightprobe.kernels.lobes.power_band`), and a tile of normals may
+    sum a narrower band where, at each normal, its own sums bound the error
+    by the same ``_BAND_TOL`` (:func:`_rungs`).
     Normalising by the same sum over ``Ω`` keeps a constant map constant:
 
         L̃(n) = Σ_j w_j (LΩ)_j / Σ_j w_j Ω_j,
