@@ -101,7 +101,7 @@ def test_rungs_are_tried_and_hold_near_a_sun(sun_case):
         got = cv.direct(bins, pf.lobe_table("phongbrdf", POWER), dirs, valid, POWER)
     finally:
         monkey.undo()
-    assert len(made) == 1 and made[0].lo.size > 1  # rungs besides the lobe's own band
+    assert len(made) == 1 and made[0].lo_cos.size > 1  # rungs besides the lobe's own band
     normals = dirs[valid]
     ref = _brute_force(env, normals)
     err = _relative(got.reshape(*dirs.shape[:3], 3)[valid], ref)

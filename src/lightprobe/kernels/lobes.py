@@ -120,9 +120,11 @@ class BandRungs(NamedTuple):
     """Bands narrower than a cosine power's own that a tile may sum
     (:func:`power_band`), each checked at every normal after its sum.
 
-    Rung ``k`` sums the children of the coarse texels with ``n·d ≥ lo[k]``
-    (``K`` rungs; the last is the lobe's own band, ``LobeRule.band_lo``,
-    taken without a check).  Per tile ``b``: a coarse texel with
+    Rung ``k`` sums the children of the coarse texels ``j`` with
+    ``n·d_j ≥ cos(θ_k + ρ_j)`` (``lo_cos``, ``lo_sin`` ``(K,)`` of ``θ_k``,
+    ``rho_cos``, ``rho_sin`` ``(M,)`` of ``ρ_j``, the largest angle from
+    ``d_j`` to one of its children; ``K`` rungs, the last the lobe's own
+    band, taken without a check).  Per tile ``b``: a coarse texel with
     ``axis·d < drop[b, k]`` (``(T, K)``) may hold a child that rung ``k``
     drops at one of the tile's normals, and those with ``axis·d ≥ core[b]``
     give the estimate of its least radiance.  ``dbound (K,)`` bounds
@@ -133,7 +135,10 @@ class BandRungs(NamedTuple):
     ``∫ K dω``, ``lanes`` how many of the four lanes hold radiance.
     """
 
-    lo: np.ndarray
+    lo_cos: np.ndarray
+    lo_sin: np.ndarray
+    rho_cos: np.ndarray
+    rho_sin: np.ndarray
     drop: np.ndarray
     core: np.ndarray
     dbound: np.ndarray
@@ -173,7 +178,8 @@ def power_band(i0, i1, normals, src, rule, rungs, pick, lmax, cand, near, out):
     g_n = src.g_n
     b_hi = np.float32(rule.band_hi)
     pw, one, zero = np.float32(rule.power / 256.0), np.float32(1.0), np.float32(0.0)
-    last_rung = rungs.lo.size - 1
+    last_rung = rungs.lo_cos.size - 1
+    rc, rs = rungs.rho_cos, rungs.rho_sin
     tol, far, lanes = rungs.tol, rungs.far, rungs.lanes
     bound = float(rungs.dbound[pick])
     acc = np.empty((4, 4), np.float32)
@@ -186,10 +192,11 @@ def power_band(i0, i1, normals, src, rule, rungs, pick, lmax, cand, near, out):
         dx, dy, dz = normals[id_, 0], normals[id_, 1], normals[id_, 2]
         rung = pick
         for _ in range(2):  # the rung picked, then (where it does not hold) the last
-            b_lo = np.float32(rungs.lo[rung])
+            t_cos, t_sin = np.float32(rungs.lo_cos[rung]), np.float32(rungs.lo_sin[rung])
             k_n = 0
             for r in range(cand.size):
                 j = cand[r]
+                b_lo = t_cos * rc[j] - t_sin * rs[j]  # cos(θ + ρ_j)
                 ca = ax * cx[j] + ay * cy[j] + az * cz[j]
                 cb = bx * cx[j] + by * cy[j] + bz * cz[j]
                 cc = qx * cx[j] + qy * cy[j] + qz * cz[j]
@@ -320,7 +327,7 @@ def _pick_rung(b, tx, ty, tz, cx, cy, cz, cand, rungs, lmax):
     largest child radiance of those a rung may drop and the least mean
     radiance of those in the lobe's core (an estimate of its sum's radiance,
     with half the tolerance to spare; :func:`power_band` checks the sums)."""
-    last = rungs.lo.size - 1
+    last = rungs.lo_cos.size - 1
     if last == 0:
         return 0, 0.0
     lmax[:] = 0.0
@@ -383,7 +390,7 @@ def lobe_sum(lo, hi, nt, src, rule, rungs, blocks, out):
     m_n = cx.size
     near = np.empty(m_n, np.int64)
     cand = np.empty(m_n, np.int64)
-    rung_max = np.empty(rungs.lo.size, np.float32)
+    rung_max = np.empty(rungs.lo_cos.size, np.float32)
     for b in range(lo, hi):
         tx, ty, tz = nt.axis[b, 0], nt.axis[b, 1], nt.axis[b, 2]
         t_cut, t_low = nt.cut[b], nt.low[b]

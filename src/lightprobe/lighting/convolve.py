@@ -386,9 +386,10 @@ def direct(
     blocks = _blocks(coarse, near_a - margin, far_b + margin) if band is not None else None
     blocks = blocks or _blocks(1, margin, margin)
     if series and np.all(lo >= 0) and np.isfinite(bins.reach):
-        rungs = _rungs(table, band, fine, bins.reach, reach, t_rad, fv, cv, energy, b_lo, series)
+        rho = _child_reach(cd, fd.reshape(len(cd), -1, 3))
+        rungs = _rungs(table, band, fine, bins.reach, reach, t_rad, fv, cv, energy, rho, series)
     else:
-        rungs = _one_rung(len(tiles) - 1, b_lo)
+        rungs = _one_rung(len(tiles) - 1, len(cd), b_lo)
     out = np.zeros((dirs[..., 0].size, c_n), np.float32)
     sums = np.empty((len(normals), 4), np.float32)
     fsig = np.sqrt(2 * fs).reshape(-1).astype(f32)  # deviation of n·d across a texel
@@ -451,7 +452,14 @@ def _shell_bound(table: np.ndarray, theta: float, w: float) -> float:
     return float(np.sum(k * 2 * np.pi * area))
 
 
-def _rungs(table, band, fine, reach_in, reach, t_rad, fv, cv, energy, b_lo, power):
+def _child_reach(centres: np.ndarray, children: np.ndarray) -> np.ndarray:
+    """The largest angle from each coarse texel's direction ``centres (M, 3)``
+    to one of its children's centroids ``children (M, g, 3)``, plus 1e-4."""
+    dots = np.einsum("mk,mgk->mg", centres, children).min(axis=1)
+    return np.arccos(np.clip(dots, -1.0, 1.0)) + 1e-4
+
+
+def _rungs(table, band, fine, reach_in, reach, t_rad, fv, cv, energy, rho, power):
     """Bands narrower than the cosine power's own ``band`` for the tiles that
     can take one, and what :func:`lightprobe.kernels.lobes.power_band` checks
     each against (a :class:`~lightprobe.kernels.lobes.BandRungs`).
@@ -477,7 +485,10 @@ def _rungs(table, band, fine, reach_in, reach, t_rad, fv, cv, energy, b_lo, powe
     own sums (``tol`` = ``_BAND_TOL``), the narrower band is off by at most
     ``tol`` there, as the own band is; ``power_band`` checks exactly that
     for each group of four normals and sums the group again over the own
-    band where it fails.  The rung a tile tries is estimated from its
+    band where it fails.  Every rung, the own band included, reads the
+    children of the coarse texels ``j`` within ``θ + ρ_j + 1e-3`` of ``n``
+    (``ρ_j`` the farthest child's angle, ``rho (M,)``): all the fine texels
+    within ``θ``.  The rung a tile tries is estimated from its
     least coarse radiance near the lobe's axis (the check is what holds).
     Non-negative radiance only (``N_in`` bounds it below).
     """
@@ -503,8 +514,12 @@ def _rungs(table, band, fine, reach_in, reach, t_rad, fv, cv, energy, b_lo, powe
     edge = theta[None, :] - reach - t_rad[:, None] - 1e-3
     drop = np.where(edge > 0, np.cos(np.maximum(edge, 0.0)), 2.0)
     k_g = table[np.searchsorted(THETA, theta_g, side="right") - 1]
+    edges = np.r_[theta, theta_g] + 1e-3
     return klobe.BandRungs(
-        np.r_[np.cos(theta + reach + 1e-3), b_lo].astype(f32),
+        np.cos(edges).astype(f32),
+        np.sin(edges).astype(f32),
+        np.cos(rho).astype(f32),
+        np.sin(rho).astype(f32),
         np.c_[drop, np.zeros(len(t_rad))].astype(f32),
         np.cos(np.minimum(1 / np.sqrt(power) + t_rad, np.pi)).astype(f32),
         np.r_[bounds[picks] * (1 + 1e-4), 0.0].astype(f32),
@@ -539,12 +554,15 @@ def _blocks(coarse: int, near: np.ndarray, far: np.ndarray):
     return klobe.CoarseBlocks(centres, low.astype(f32), cut.astype(f32), n, 4, coarse)
 
 
-def _one_rung(tiles: int, b_lo: float):
-    """:class:`~lightprobe.kernels.lobes.BandRungs` of the lobe's own band alone."""
+def _one_rung(tiles: int, texels: int, b_lo: float):
+    """:class:`~lightprobe.kernels.lobes.BandRungs` of the lobe's own band alone,
+    ``n·d ≥ b_lo`` for every one of ``texels`` coarse texels (its ``ρ`` 0)."""
     f32 = np.float32
     one = np.zeros(1, f32)
+    sin = np.sqrt(max(1.0 - b_lo * b_lo, 0.0))
     return klobe.BandRungs(
-        np.array([b_lo], f32), np.zeros((tiles, 1), f32), np.zeros(tiles, f32), one, 0.0,
+        np.array([b_lo], f32), np.array([sin], f32), np.ones(texels, f32),
+        np.zeros(texels, f32), np.zeros((tiles, 1), f32), np.zeros(tiles, f32), one, 0.0,
         one, one, _BAND_TOL, 1.0, 3,
     )  # fmt: skip
 
