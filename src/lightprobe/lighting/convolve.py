@@ -20,10 +20,9 @@ import numpy as np
 
 from ..envmap import EnvMap
 from ..errors import LightprobeError
-from ..kernels import lighting as kl
+from ..kernels import lobes as klobe
 from ..parallel import threads
 from ..projections import get_projection
-from .brdf_lut import hammersley
 from .source import abs_sum, cube_bins
 
 #: The angles ``θ`` from ``n`` on which lobes are tabulated.
@@ -76,13 +75,16 @@ class SourceBins(NamedTuple):
     ``sizes`` maps a face size ``n`` to ``(val (6, n, n, C + 1), wd (6, n, n, 4))``
     float64: per texel ``(Σ LΩ..., ΣΩ)`` and ``(Σ w d, Σ w)``; ``lo``, ``hi``
     ``(C,)`` the least and largest radiance per channel; ``energy`` maps ``n``
-    to ``(Σ_texels Σ_c |LΩ|, min over texels of Σ_c |LΩ| / Ω)``.
+    to ``(Σ_texels Σ_c |LΩ|, min over texels of Σ_c |LΩ| / Ω)``; ``reach`` the
+    largest angle from an input texel's centre to a point of it (inf where
+    not known: :func:`_texel_reach`).
     """
 
     sizes: dict
     lo: np.ndarray
     hi: np.ndarray
     energy: dict
+    reach: float = np.inf
 
 
 def source_bins(src: EnvMap, size: int | None = None) -> SourceBins:
@@ -112,7 +114,23 @@ def source_bins(src: EnvMap, size: int | None = None) -> SourceBins:
             break
         n //= 2
         val, wd = _halve(val), _halve(wd)
-    return SourceBins(out, lo, hi, energy)
+    return SourceBins(out, lo, hi, energy, _texel_reach(src))
+
+
+def _texel_reach(src: EnvMap) -> float:
+    """The largest angle from a texel's centre to a point of it: a lat-long
+    texel's half diagonal at the equator, ``√((π/2H)² + (π/W)²)`` (the
+    metric is ``dθ² + sin²θ dφ²``), a cube texel's at the face centre,
+    under ``√2 / n``; inf for other maps (no rungs, :func:`_rungs`)."""
+    proj = src.projection
+    _, h, w = src.shape
+    if tuple(proj.pixel_rule) != ("centre", "centre"):
+        return np.inf
+    if proj.name == "latlong":
+        return float(np.hypot(np.pi / (2 * h), np.pi / w))
+    if proj.name == "cube":
+        return float(np.sqrt(2.0) / h)
+    return np.inf
 
 
 def _halve(a: np.ndarray) -> np.ndarray:
@@ -250,7 +268,9 @@ def direct(
     reach): a cosine power's cap of a few degrees, a sheen's ring.  A cosine
     power ``K = (n·l)^s`` (``power``; :func:`_series_power` says where) is
     summed there four normals at a time and without the table
-    (:func:`lightprobe.kernels.lighting.power_band`).
+    (:func:`lightprobe.kernels.lobes.power_band`), and a tile of normals may
+    sum a narrower band where, at each normal, its own sums bound the error
+    by the same ``_BAND_TOL`` (:func:`_rungs`).
     Normalising by the same sum over ``Ω`` keeps a constant map constant:
 
         L̃(n) = Σ_j w_j (LΩ)_j / Σ_j w_j Ω_j,
@@ -259,12 +279,13 @@ def direct(
     cdf = np.cumsum(_theta_density(table))
     sizes = sorted(bins.sizes)
     fine = fine_size(table, sizes)
+    slopes = _slopes(table)
 
     # The coarse size that costs least per output texel: 6 s² coarse texels,
     # and the fine children of those within the near angle.  Small levels
     # afford the fine texels everywhere (one scale).
     def cost(s):
-        cap = (1 - np.cos(min(_near_angle(table, 2.0 / s)[0], np.pi))) / 2
+        cap = (1 - np.cos(min(_near_angle(slopes, 2.0 / s)[0], np.pi))) / 2
         return 6 * s * s + 6 * cap * fine * fine
 
     options = [s for s in sizes if fine % s == 0 and s >= min(8, fine)]
@@ -272,7 +293,7 @@ def direct(
     # A lobe to be opened up to the horizon's band (Charlie's sheen) gains
     # little from coarse texels, and the rim rule, made for lobes that fade
     # towards the horizon, loses accuracy on it (4 % RMS measured): one scale.
-    whole = _near_angle(table, 2.0 / coarse)[1]
+    whole = _near_angle(slopes, 2.0 / coarse)[1]
     if 6 * dirs[..., 0].size * fine * fine <= _BRUTE or whole:
         coarse = fine
     two_scale_cost = cost(coarse) if coarse != fine else 6.0 * fine * fine
@@ -304,7 +325,7 @@ def direct(
     # where the rim rule below decides
     heavy = _heavy(cdf, width)
     if band is None:
-        theta0 = _near_angle(table, width)[0]
+        theta0 = _near_angle(slopes, width)[0]
         cos0 = np.cos(theta0) if theta0 < np.pi else -2.0
         rim = np.sin(0.75 * width) if heavy else 0.0  # a coarse texel's reach from its centroid
         # K within a reach of the horizon, over _RIM_TOL: a straddler whose energy
@@ -355,32 +376,27 @@ def direct(
     # The kernel turns n·d into a table index: every direction must be finite.
     if not (np.isfinite(fd_t).all() and np.isfinite(cd_t).all() and np.isfinite(normals).all()):
         raise LightprobeError("the lobe sum needs finite directions (a NaN or Inf in the map?)")
-    nt = kl.NormalTiles(normals, tiles, t_dir, t_cut.astype(f32), t_lo.astype(f32))
-    rule = kl.LobeRule(
-        tab,
-        lap,
-        band is None,
-        float(cos0),
-        b_lo,
-        b_hi,
-        float(rim),
-        rim_k,
-        bool(heavy),
-        _series_power(
-            power,
-            band,
-            reach + _group_radius(normals, tiles) if band is not None else 0.0,
-            heavy,
-            peak,
-        ),
+    nt = klobe.NormalTiles(normals, tiles, t_dir, t_cut.astype(f32), t_lo.astype(f32))
+    series = _series_power(
+        power, band, reach + _group_radius(normals, tiles) if band is not None else 0.0, heavy, peak
     )
+    rule = klobe.LobeRule(
+        tab, lap, band is None, float(cos0), b_lo, b_hi, float(rim), rim_k, bool(heavy), series
+    )
+    blocks = _blocks(coarse, near_a - margin, far_b + margin) if band is not None else None
+    blocks = blocks or _blocks(1, margin, margin)
+    if series and np.all(lo >= 0) and np.isfinite(bins.reach):
+        rho = _child_reach(cd, fd.reshape(len(cd), -1, 3))
+        rungs = _rungs(table, band, fine, bins.reach, reach, t_rad, fv, cv, energy, rho, series)
+    else:
+        rungs = _one_rung(len(tiles) - 1, len(cd), b_lo)
     out = np.zeros((dirs[..., 0].size, c_n), np.float32)
     sums = np.empty((len(normals), 4), np.float32)
     fsig = np.sqrt(2 * fs).reshape(-1).astype(f32)  # deviation of n·d across a texel
     for c0 in range(0, c_n, 3):
         ch = list(range(c0, min(c0 + 3, c_n)))
         pick = ch + [c_n] * (4 - len(ch))  # pad with Ω, the last lane is Ω
-        src = kl.LobeTexels(
+        src = klobe.LobeTexels(
             cd_t,
             np.ascontiguousarray(cv[:, pick].T, f32),
             cs.astype(f32),
@@ -390,7 +406,8 @@ def direct(
             fsig,
             g * g,
         )
-        threads(kl.lobe_sum, len(tiles) - 1, nt, src, rule, sums, grain=1)
+        lanes = rungs._replace(lanes=len(ch))
+        threads(klobe.lobe_sum, len(tiles) - 1, nt, src, rule, lanes, blocks, sums, grain=1)
         den = np.where(sums[:, 3:] > 0, sums[:, 3:], np.inf)
         # A mean under non-negative weights: within the source's range (which
         # also keeps a FLT_MAX texel's neighbourhood finite after the rounding).
@@ -402,7 +419,7 @@ def direct(
 def _group_radius(normals: np.ndarray, tiles: np.ndarray) -> float:
     """The largest angle from the first of a group of normals to another, for
     the groups of four consecutive normals of each tile that
-    :func:`lightprobe.kernels.lighting.power_band` sums together."""
+    :func:`lightprobe.kernels.lobes.power_band` sums together."""
     count = np.diff(tiles)
     first = (
         np.repeat(tiles[:-1], count)
@@ -412,14 +429,155 @@ def _group_radius(normals: np.ndarray, tiles: np.ndarray) -> float:
     return float(np.arccos(np.clip(dots.min(initial=1.0), -1, 1)))
 
 
+#: ``direct``: a cosine power's narrower bands (:func:`_rungs`) are made for tiles
+#: whose largest radiance near the band's edge is up to these multiples of their least.
+_RUNG_RATIOS = 3.0 ** np.arange(7)
+
+
+def _shell_bound(table: np.ndarray, theta: float, w: float) -> float:
+    """A bound of ``Σ K(n·d_j) Ω_j`` over the fine texels ``j`` whose centroids
+    lie farther than ``theta`` from ``n``, for any ``n``, where every input
+    texel (whose ``Ω`` its fine texel holds) lies within ``w`` of that
+    centroid: the centroids fall in shells ``[θ + mw, θ + (m + 1)w]``, where
+    ``K ≤ K(θ + mw)`` (``K`` does not grow with the angle; the table's value
+    at the grid angle at or below it), and the input texels of a shell lie,
+    disjoint, in the shell widened by ``w`` each side:
+
+        Σ_m K(θ + mw) 2π (cos(θ + mw − w) − cos(θ + (m + 1)w + w)).
+    """
+    a = theta + w * np.arange(int(np.ceil((np.pi - theta) / w)) + 1)
+    a = a[a < np.pi]
+    k = table[np.searchsorted(THETA, a, side="right") - 1]
+    area = np.cos(np.maximum(a - w, 0.0)) - np.cos(np.minimum(a + 2 * w, np.pi))
+    return float(np.sum(k * 2 * np.pi * area))
+
+
+def _child_reach(centres: np.ndarray, children: np.ndarray) -> np.ndarray:
+    """The largest angle from each coarse texel's direction ``centres (M, 3)``
+    to one of its children's centroids ``children (M, g, 3)``, plus 1e-4."""
+    dots = np.einsum("mk,mgk->mg", centres, children).min(axis=1)
+    return np.arccos(np.clip(dots, -1.0, 1.0)) + 1e-4
+
+
+def _rungs(table, band, fine, reach_in, reach, t_rad, fv, cv, energy, rho, power):
+    """Bands narrower than the cosine power's own ``band`` for the tiles that
+    can take one, and what :func:`lightprobe.kernels.lobes.power_band` checks
+    each against (a :class:`~lightprobe.kernels.lobes.BandRungs`).
+
+    Derivation.  The own band ``[0, θg]`` (:func:`_band`) holds for every
+    texel from the map's energy and dimmest texel alone.  A narrower one,
+    ``[0, θ_k]``, drops more fine texels at a normal ``n``: with ``N = Σ K LΩ``
+    and ``D = Σ K Ω`` split into the texels summed (``in``) and dropped
+    (``out``), the sum's relative change is
+
+        (N_in / D_in) / (N / D) − 1 = (D_out/D_in − N_out/N_in) / (1 + N_out/N_in),
+
+    at most ``max(D_out/D_in, N_out/N_in)`` in size.  ``D_out`` is at most
+    ``dbound_k`` (:func:`_shell_bound` from ``θ_k``; an input texel lies within
+    ``w = 2√2/fine + reach_in`` of its fine texel's centroid: the fine cube
+    texel's diameter and the input texel's reach).  ``N_out`` is at most
+    ``L_k dbound_k + K(θg) E``: ``L_k`` the largest radiance ``Σ_c |L|`` of a
+    fine texel the rung may drop within ``θg`` (over the coarse texels of
+    the tile's candidates with a child past ``θ_k`` from one of its normals:
+    ``θ > θ_k − ρ − r_t``, ``ρ`` a coarse texel's reach, ``r_t`` the tile's
+    radius), ``E`` the map's energy beyond ``θg``.  So where, at a normal,
+    ``dbound_k ≤ tol D_in`` and ``L_k dbound_k + K(θg) E ≤ tol N_in`` with its
+    own sums (``tol`` = ``_BAND_TOL``), the narrower band is off by at most
+    ``tol`` there, as the own band is; ``power_band`` checks exactly that
+    for each group of four normals and sums the group again over the own
+    band where it fails.  Every rung, the own band included, reads the
+    children of the coarse texels ``j`` within ``θ + ρ_j + 1e-3`` of ``n``
+    (``ρ_j`` the farthest child's angle, ``rho (M,)``): all the fine texels
+    within ``θ``.  The rung a tile tries is estimated from its
+    least coarse radiance near the lobe's axis (the check is what holds).
+    Non-negative radiance only (``N_in`` bounds it below).
+    """
+    f32 = np.float32
+    theta_g = band[1]
+    norm = float(np.sum(_theta_density(table)) * THETA[1])
+    w = 2 * np.sqrt(2.0) / fine + reach_in
+    grid = np.linspace(0.0, theta_g, 97)[1:-1]
+    bounds = np.array([_shell_bound(table, t, w) for t in grid])
+    picks = sorted(
+        {
+            int(np.argmax(ok))
+            for r in _RUNG_RATIOS
+            if (ok := bounds <= 0.5 * _BAND_TOL * norm / r).any()
+        }
+    )
+    theta = grid[picks]
+    c_n = cv.shape[-1] - 1
+    e_fine = np.sum(np.abs(fv[..., :c_n]), axis=-1)
+    omega = fv[..., c_n]
+    cmax = np.max(np.where(omega > 0, e_fine / np.where(omega > 0, omega, 1.0), 0.0), axis=1)
+    crad = np.where(cv[:, c_n] > 0, energy / np.where(cv[:, c_n] > 0, cv[:, c_n], 1.0), 0.0)
+    edge = theta[None, :] - reach - t_rad[:, None] - 1e-3
+    drop = np.where(edge > 0, np.cos(np.maximum(edge, 0.0)), 2.0)
+    k_g = table[np.searchsorted(THETA, theta_g, side="right") - 1]
+    edges = np.r_[theta, theta_g] + 1e-3
+    return klobe.BandRungs(
+        np.cos(edges).astype(f32),
+        np.sin(edges).astype(f32),
+        np.cos(rho).astype(f32),
+        np.sin(rho).astype(f32),
+        np.c_[drop, np.zeros(len(t_rad))].astype(f32),
+        np.cos(np.minimum(1 / np.sqrt(power) + t_rad, np.pi)).astype(f32),
+        np.r_[bounds[picks] * (1 + 1e-4), 0.0].astype(f32),
+        float(k_g * np.sum(energy, dtype=np.float64)),
+        cmax.astype(f32),
+        crad.astype(f32),
+        _BAND_TOL,
+        norm,
+        3,
+    )
+
+
+def _blocks(coarse: int, near: np.ndarray, far: np.ndarray):
+    """:class:`~lightprobe.kernels.lobes.CoarseBlocks` of 4 x 4 coarse texels
+    for a band of ``coarse``² faces whose tiles' candidates lie within the
+    angles ``[near, far]`` (per tile) of their axes, or None where the faces
+    are too small for blocks of 4.  A block's coarse centres lie within
+    ``_CENTRE_REACH`` over its face size of its own centre, so the band
+    widened by that (and 1e-3 for float32 dots) holds every block that
+    can hold a candidate."""
+    f32 = np.float32
+    if coarse < 16 or coarse % 4:
+        return None if coarse > 1 else klobe.CoarseBlocks(
+            np.zeros((3, 1), f32), np.zeros(len(near), f32), np.zeros(len(near), f32), 1, 1, 1
+        )  # fmt: skip
+    n = coarse // 4
+    cube = get_projection("cube")
+    centres = np.ascontiguousarray(cube.directions(cube.shape(n))[0].reshape(-1, 3).T, f32)
+    spread = _CENTRE_REACH / n + 1e-3
+    cut = np.where(near - spread > 0, np.cos(np.maximum(near - spread, 0.0)), 2.0)
+    low = np.where(far + spread < np.pi, np.cos(np.minimum(far + spread, np.pi)), -2.0)
+    return klobe.CoarseBlocks(centres, low.astype(f32), cut.astype(f32), n, 4, coarse)
+
+
+def _one_rung(tiles: int, texels: int, b_lo: float):
+    """:class:`~lightprobe.kernels.lobes.BandRungs` of the lobe's own band alone,
+    ``n·d ≥ b_lo`` for every one of ``texels`` coarse texels (its ``ρ`` 0)."""
+    f32 = np.float32
+    one = np.zeros(1, f32)
+    sin = np.sqrt(max(1.0 - b_lo * b_lo, 0.0))
+    return klobe.BandRungs(
+        np.array([b_lo], f32), np.array([sin], f32), np.ones(texels, f32),
+        np.zeros(texels, f32), np.zeros((tiles, 1), f32), np.zeros(tiles, f32), one, 0.0,
+        one, one, _BAND_TOL, 1.0, 3,
+    )  # fmt: skip
+
+
 def _series_power(power, band, reach: float, heavy: bool, peak: float) -> float:
-    """``s`` for :class:`~lightprobe.kernels.lighting.LobeRule` where the band's fine
+    """``s`` for :class:`~lightprobe.kernels.lobes.LobeRule` where the band's fine
     texels may weigh ``(n·l)^s`` by series, else 0.
 
     ``power_band`` takes ``ln(1 − t) ≈ −(t + t²/2 + … + t⁸/8)`` (``t = 1 − n·l``,
-    error under ``t⁹/9``) and ``exp(u) = (1 + u + u²/2 + u³/6 + u⁴/24)^4096`` of
-    ``u = s ln(1 − t) / 4096`` (within the band ``s ln(n·l) ≥ −30``, so
-    ``|u| < 0.008`` and the error is under ``4096 u⁵/120``, 1e-9): right to
+    error under ``t⁹/9``) and ``exp(u) = (1 + u + u²/2 + … + u⁵/120)^256`` of
+    ``u = s ln(1 − t) / 256`` (where ``s ln(n·l) ≥ −30``, a weight above
+    ``e⁻³⁰`` of the peak, ``|u| < 0.12`` and the error is under
+    ``256 u⁶/720``, 1e-6; a smaller weight is off by less than itself; the
+    eight squarings multiply the float32 rounding of the polynomial by 256,
+    about 1.5e-5, where twelve multiplied it by 4096): right to
     ``s t⁹/9 ≤ 1e-6`` relative, checked at the farthest fine texel read (a
     band's edge plus ``2 reach``: a coarse texel's reach twice and the
     radius of a group of four normals twice, as they share their bands).
@@ -481,9 +639,37 @@ def _band_cost(band, coarse: int, fine: int, cdf: np.ndarray | None = None) -> f
     )
 
 
-def _near_angle(table: np.ndarray, width: float) -> float:
+class _Slopes(NamedTuple):
+    """What :func:`_near_angle` reads of a lobe, for any width: ``K`` and
+    ``|dK/dθ|``, the same of ``K / n·l`` (``bare``), where ``K`` is
+    significant (``sig``) and where the gradient sees no cut-off (``up``)."""
+
+    table: np.ndarray
+    slope: np.ndarray
+    bare: np.ndarray
+    bare_slope: np.ndarray
+    sig: np.ndarray
+    up: np.ndarray
+
+
+def _slopes(table: np.ndarray) -> _Slopes:
+    """:class:`_Slopes` of ``table`` (on :data:`THETA`)."""
+    live = THETA < np.pi / 2 - THETA[2]
+    bare = np.where(live, table / np.maximum(np.cos(THETA), 1e-300), 0.0)
+    return _Slopes(
+        table,
+        np.abs(np.gradient(table, THETA)),
+        bare,
+        np.abs(np.gradient(bare, THETA)),
+        table > 1e-7 * table.max(),
+        THETA < np.pi / 2 - THETA[4],
+    )
+
+
+def _near_angle(lobe: _Slopes, width: float) -> float:
     """The angle from ``n`` within which coarse texels of ``width`` are opened,
-    and whether the lobe varies too fast to stay coarse inside the horizon's band.
+    and whether the lobe (its :class:`_Slopes`) varies too fast to stay
+    coarse inside the horizon's band.
 
     Coarse texels only where K changes by at most 1/_NEAR of itself across
     one (4/θ for a GGX tail: from _NEAR widths out) or is negligible, up to
@@ -494,13 +680,9 @@ def _near_angle(table: np.ndarray, width: float) -> float:
     weight is a ring just above it) is opened up to it.
     """
     band = 1.5 * width
-    sig = table > 1e-7 * table.max()
-    slope = np.abs(np.gradient(table, THETA)) * width
-    bad = (slope > 4 / _NEAR * table) & sig & (THETA < np.pi / 2 - band)
-    live = THETA < np.pi / 2 - THETA[2]
-    bare = np.where(live, table / np.maximum(np.cos(THETA), 1e-300), 0.0)
-    up = THETA < np.pi / 2 - THETA[4]  # where the gradient sees no cut-off
-    slope = np.abs(np.gradient(bare, THETA)) * width
+    sig, up, bare = lobe.sig, lobe.up, lobe.bare
+    bad = (lobe.slope * width > 4 / _NEAR * lobe.table) & sig & (THETA < np.pi / 2 - band)
+    slope = lobe.bare_slope * width
     bad |= (slope > 4 / _NEAR * bare) & sig & up
     ring = (slope > bare / _NEAR) & sig & up & (THETA >= np.pi / 2 - band)
     last = THETA[np.nonzero(bad)[0][-1] + 1] if bad.any() else 0.0
@@ -519,8 +701,16 @@ def _tiles(dirs: np.ndarray, valid: np.ndarray):
     th, tw = -(-h // _TILE), -(-w // _TILE)
     f, i, j = np.meshgrid(np.arange(f_n), np.arange(h), np.arange(w), indexing="ij")
     key = (((f * th + i // _TILE) * tw) + j // _TILE).ravel()
-    keep = np.flatnonzero(valid.ravel())
-    order = keep[np.argsort(key[keep], kind="stable")]
+    # within a tile, 2 x 2 quads of texels: the groups of four normals that
+    # power_band sums together are then as tight as they can be
+    quad = ((i % _TILE // 2 * (_TILE // 2) + j % _TILE // 2) * 4 + i % 2 * 2 + j % 2).ravel()
+    rank = key * _TILE**2 + quad  # distinct: the texel's place in that order
+    if h % _TILE == 0 and w % _TILE == 0 and valid.all():  # a permutation: no sort
+        order = np.empty(rank.size, np.int64)
+        order[rank] = np.arange(rank.size)
+    else:
+        keep = np.flatnonzero(valid.ravel())
+        order = keep[np.argsort(rank[keep])]
     starts = np.flatnonzero(np.diff(key[order], prepend=-1))
     d = dirs.reshape(-1, 3)[order].astype(np.float64)
     tiles = np.r_[starts, len(d)].astype(np.int64)
@@ -560,6 +750,7 @@ def fis(src: EnvMap, table: np.ndarray, proj, shape, samples: int) -> EnvMap:
         L̃(n) = (1/N) Σ_k L_clip(l_k, lod_k) + Σ_j K(n·d_j) E_j Ω_j / ∫ K dω.
     """
     from .. import resample as rs  # the conversion's module: the other methods need none of it
+    from ..kernels import lighting as kl
 
     cube = src.projection
     cos_t, sin_t, phi, pdf = _samples(table, samples)
@@ -595,6 +786,8 @@ def fis(src: EnvMap, table: np.ndarray, proj, shape, samples: int) -> EnvMap:
 
 def _samples(table: np.ndarray, n: int):
     """``n`` directions in the lobe's frame with pdf ∝ K, and their pdf (per sr)."""
+    from .brdf_lut import hammersley  # its kernels are fis's alone
+
     dens = _theta_density(table)
     cdf = np.concatenate([[0], np.cumsum(0.5 * (dens[1:] + dens[:-1]) * np.diff(THETA))])
     total = cdf[-1]
@@ -607,6 +800,8 @@ def _samples(table: np.ndarray, n: int):
 def exact(src: EnvMap, normals: np.ndarray, table: np.ndarray) -> np.ndarray:
     """Brute-force ``Σ_j L_j K(∠(n, d_j)) Ω_j / Σ_j K Ω_j`` over every texel ``j`` of the
     cube ``src``, at its centre, in float64: the reference, ``(N, C)``."""
+    from ..kernels import lighting as kl  # beside the conversion's kernels: not direct's
+
     out = np.zeros((len(normals), src.channels))
     threads(
         kl.lobe_convolve,
