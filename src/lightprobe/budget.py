@@ -6,6 +6,8 @@ Each estimate is from above, so that a refusal comes before any allocation
 
 from __future__ import annotations
 
+import math
+
 
 def prefilter_bytes(src_shape: tuple[int, int, int], size: int, channels: int = 3) -> int:
     """Peak bytes of prefiltering a ``src_shape`` ``(F, H, W)`` map (held
@@ -24,7 +26,6 @@ def prefilter_bytes(src_shape: tuple[int, int, int], size: int, channels: int = 
     """
     from .lighting.prefilter import MIRROR_DIRECT, SOURCE_CAP
     from .lighting.source import _BAND_VALUES, block_factor, own_face
-    from .resample import plan_build_bytes
 
     f, h, w = src_shape
     texels = f * h * w
@@ -95,3 +96,17 @@ def render_bytes(width: int, height: int, spp: int = 1) -> int:
     2026-12-19: ~20 a sample going from 1 to 4 spp at 1024x1024), above the
     environment's own (its prefiltered chain)."""
     return 64 * width * height * max(spp, 1)
+
+
+def plan_build_bytes(src_shape: tuple[int, int, int], dst_shape: tuple[int, int, int]) -> int:
+    """Peak memory of building the plan from ``src_shape`` to ``dst_shape``
+    ``(F, H, W)``, an estimate from above (bytes).
+
+    ``180 T + 48 N + 24 max(T, N)`` for ``T`` output and ``N`` source texels,
+    checked against measured peaks of conversions between every projection
+    (bench/README.md, "Estimates in the code"); disc and
+    octahedral outputs come nearest it, since their texels' solid angles
+    take more temporaries.
+    """
+    t, n = math.prod(dst_shape), math.prod(src_shape)
+    return 180 * t + 48 * n + 24 * max(t, n)

@@ -75,6 +75,7 @@ from functools import lru_cache
 import numpy as np
 
 from . import plancache, progress, sparse, streamgrids
+from .budget import plan_build_bytes
 from .errors import LightprobeError
 from .kernels import plan as kp
 from .kernels import resample as kr
@@ -389,20 +390,6 @@ def plan_bytes(src_shape: tuple[int, int, int], dst_shape: tuple[int, int, int])
     """
     t, n = int(np.prod(dst_shape)), int(np.prod(src_shape))
     return 8 * t + 16 * n
-
-
-def plan_build_bytes(src_shape: tuple[int, int, int], dst_shape: tuple[int, int, int]) -> int:
-    """Peak memory of building the plan from ``src_shape`` to ``dst_shape``
-    ``(F, H, W)``, an estimate from above (bytes).
-
-    ``180 T + 48 N + 24 max(T, N)`` for ``T`` output and ``N`` source texels,
-    checked against measured peaks of conversions between every projection
-    (bench/README.md, "Estimates in the code"); disc and
-    octahedral outputs come nearest it, since their texels' solid angles
-    take more temporaries.
-    """
-    t, n = int(np.prod(dst_shape)), int(np.prod(src_shape))
-    return 180 * t + 48 * n + 24 * max(t, n)
 
 
 def is_tiled(src_shape: tuple[int, int, int], dst_shape: tuple[int, int, int]) -> bool:

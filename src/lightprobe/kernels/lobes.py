@@ -73,7 +73,7 @@ class LobeRule(NamedTuple):
     ``band_lo ≤ n·d ≤ band_hi`` count (the lobe is negligible elsewhere).
     ``rim``, ``rim_k``, ``horizon``: the horizon's rules (see :func:`lobe_sum`).
     ``power``: 0, or ``s`` where the lobe is ``(n·l)^s`` and every fine
-    texel the band reads has ``1 − n·l`` small enough for :func:`lobe_sum`'s
+    texel the band reads has ``1 − n·l`` small enough for :func:`power_band`'s
     series (then the fine texels weigh that, not the table).
     """
 

@@ -357,13 +357,13 @@ def direct(
     normals, order, tiles, t_dir, t_rad = _tiles(dirs, valid)
     margin = t_rad + 1e-3  # float32 dots
     if band is None:
-        t_cut = np.where(theta0 + margin < np.pi, np.cos(np.minimum(theta0 + margin, np.pi)), -2.0)
+        t_cut = _cos_below(theta0 + margin)
         t_lo = np.where(rim > 0, np.sin(np.minimum(np.arcsin(rim) + margin, np.pi / 2)), 0.0)
         b_lo = b_hi = 0.0
     else:
         near_a, far_b = band[0] - reach, band[1] + reach
-        t_cut = np.where(near_a - margin > 0, np.cos(np.maximum(near_a - margin, 0.0)), 2.0)
-        t_lo = np.where(far_b + margin < np.pi, np.cos(np.minimum(far_b + margin, np.pi)), -2.0)
+        t_cut = _cos_above(near_a - margin)
+        t_lo = _cos_below(far_b + margin)
         b_hi = float(np.cos(near_a + 1e-3)) if near_a > 1e-3 else 2.0
         b_lo = float(np.cos(far_b - 1e-3)) if far_b - 1e-3 < np.pi else -2.0
         b_lo = b_lo if far_b + 1e-3 < np.pi else -2.0
@@ -383,8 +383,10 @@ def direct(
     rule = klobe.LobeRule(
         tab, lap, band is None, float(cos0), b_lo, b_hi, float(rim), rim_k, bool(heavy), series
     )
-    blocks = _blocks(coarse, near_a - margin, far_b + margin) if band is not None else None
-    blocks = blocks or _blocks(1, margin, margin)
+    if band is not None:
+        blocks = _blocks(coarse, near_a - margin, far_b + margin)
+    else:
+        blocks = _blocks(1, margin, margin)
     if series and np.all(lo >= 0) and np.isfinite(bins.reach):
         rho = _child_reach(cd, fd.reshape(len(cd), -1, 3))
         rungs = _rungs(table, band, fine, bins.reach, reach, t_rad, fv, cv, energy, rho, series)
@@ -406,8 +408,8 @@ def direct(
             fsig,
             g * g,
         )
-        lanes = rungs._replace(lanes=len(ch))
-        threads(klobe.lobe_sum, len(tiles) - 1, nt, src, rule, lanes, blocks, sums, grain=1)
+        chunk_rungs = rungs._replace(lanes=len(ch))
+        threads(klobe.lobe_sum, len(tiles) - 1, nt, src, rule, chunk_rungs, blocks, sums, grain=1)
         den = np.where(sums[:, 3:] > 0, sums[:, 3:], np.inf)
         # A mean under non-negative weights: within the source's range (which
         # also keeps a FLT_MAX texel's neighbourhood finite after the rounding).
@@ -512,7 +514,7 @@ def _rungs(table, band, fine, reach_in, reach, t_rad, fv, cv, energy, rho, power
     cmax = np.max(np.where(omega > 0, e_fine / np.where(omega > 0, omega, 1.0), 0.0), axis=1)
     crad = np.where(cv[:, c_n] > 0, energy / np.where(cv[:, c_n] > 0, cv[:, c_n], 1.0), 0.0)
     edge = theta[None, :] - reach - t_rad[:, None] - 1e-3
-    drop = np.where(edge > 0, np.cos(np.maximum(edge, 0.0)), 2.0)
+    drop = _cos_above(edge)
     k_g = table[np.searchsorted(THETA, theta_g, side="right") - 1]
     edges = np.r_[theta, theta_g] + 1e-3
     return klobe.BandRungs(
@@ -535,23 +537,36 @@ def _rungs(table, band, fine, reach_in, reach, t_rad, fv, cv, energy, rho, power
 def _blocks(coarse: int, near: np.ndarray, far: np.ndarray):
     """:class:`~lightprobe.kernels.lobes.CoarseBlocks` of 4 x 4 coarse texels
     for a band of ``coarse``² faces whose tiles' candidates lie within the
-    angles ``[near, far]`` (per tile) of their axes, or None where the faces
-    are too small for blocks of 4.  A block's coarse centres lie within
+    angles ``[near, far]`` (per tile) of their axes; where the faces are too
+    small for blocks of 4 (or ``coarse`` is 1: no band), one block holding
+    every coarse texel.  A block's coarse centres lie within
     ``_CENTRE_REACH`` over its face size of its own centre, so the band
     widened by that (and 1e-3 for float32 dots) holds every block that
     can hold a candidate."""
     f32 = np.float32
     if coarse < 16 or coarse % 4:
-        return None if coarse > 1 else klobe.CoarseBlocks(
+        return klobe.CoarseBlocks(
             np.zeros((3, 1), f32), np.zeros(len(near), f32), np.zeros(len(near), f32), 1, 1, 1
-        )  # fmt: skip
+        )
     n = coarse // 4
     cube = get_projection("cube")
     centres = np.ascontiguousarray(cube.directions(cube.shape(n))[0].reshape(-1, 3).T, f32)
     spread = _CENTRE_REACH / n + 1e-3
-    cut = np.where(near - spread > 0, np.cos(np.maximum(near - spread, 0.0)), 2.0)
-    low = np.where(far + spread < np.pi, np.cos(np.minimum(far + spread, np.pi)), -2.0)
+    cut, low = _cos_above(near - spread), _cos_below(far + spread)
     return klobe.CoarseBlocks(centres, low.astype(f32), cut.astype(f32), n, 4, coarse)
+
+
+def _cos_above(a):
+    """``cos a`` where the angle ``a`` from an axis is positive, else 2 (no
+    direction has ``n·d`` above it): the bound ``n·d ≤ cos a`` of a band's
+    near edge."""
+    return np.where(a > 0, np.cos(np.maximum(a, 0.0)), 2.0)
+
+
+def _cos_below(a):
+    """``cos a`` where the angle ``a`` from an axis is below π, else -2: the
+    bound ``n·d ≥ cos a`` of a band's far edge."""
+    return np.where(a < np.pi, np.cos(np.minimum(a, np.pi)), -2.0)
 
 
 def _one_rung(tiles: int, texels: int, b_lo: float):
