@@ -4,8 +4,9 @@ The suite runs in parallel worker processes (pytest-xdist, ``-n auto --dist
 loadfile`` in pyproject.toml: each test file stays in one worker, so its
 module fixtures are built once, and a few files that compile the same kernels
 stay in one worker together, ``GROUPS``; the slowest start first,
-``SLOWEST_FIRST``); ``python -m pytest -n 0`` runs it in one process.  The workers share the numba cache beside the sources; lightprobe's
-kernels save into it under a lock (``lightprobe.kernels.PrebuiltFirst``).
+``SLOWEST_FIRST``); ``python -m pytest -n 0`` runs it in one process.  The
+workers share the numba cache beside the sources; lightprobe's kernels save
+into it under a lock (``lightprobe.kernels.PrebuiltFirst``).
 """
 
 from __future__ import annotations
