@@ -168,7 +168,7 @@ class Worker:
         self.convs = [
             (get_projection(s), ss, get_projection(d), ds) for s, ss, d, ds in CONVERSIONS
         ]
-        self.good, self.fresh = {}, {}
+        self.good, self.fresh, self.sources = {}, {}, {}
         for k in range(len(self.convs)):
             self.convert(k, 3)
             (entry,) = [e for e in root.iterdir() if not e.name.startswith(".")]
@@ -176,11 +176,14 @@ class Worker:
             shutil.rmtree(entry)
 
     def data(self, k: int, channels: int) -> np.ndarray:
-        """The source of conversion ``k``: smooth noise and one sun."""
-        shape = self.convs[k][1]
-        x = np.random.default_rng(k).random((*shape, channels), np.float32)
-        x.reshape(-1, channels)[x.size // channels // 3] = 1e4
-        return x
+        """The source of conversion ``k``: smooth noise and one sun (a fresh copy
+        each call; drawn once per conversion and channel count)."""
+        if (k, channels) not in self.sources:
+            shape = self.convs[k][1]
+            x = np.random.default_rng(k).random((*shape, channels), np.float32)
+            x.reshape(-1, channels)[x.size // channels // 3] = 1e4
+            self.sources[k, channels] = x
+        return self.sources[k, channels].copy()
 
     def convert(self, k: int, channels: int) -> np.ndarray:
         """Conversion ``k``, its plan taken from the cache afresh."""
