@@ -7,6 +7,7 @@ import pytest
 
 import lightprobe as lp
 from lightprobe.errors import LightprobeError
+from lightprobe.lighting import convolve as cv
 from lightprobe.lighting import prefilter as pf
 from lightprobe.lighting.brdf_lut import dfg_lut
 
@@ -133,12 +134,60 @@ REAL_MAPS = [
 ]
 
 
+class ExactOnRealMaps:
+    """``exact`` (source 128², float64) for several real maps at once.
+
+    Its weights ``K(∠(n, d_j)) Ω_j`` depend on the texel ``n`` and the source
+    texel ``j``, not on the map, and each channel's sum is its own: so one
+    pass over the maps' 128² cubes side by side (their channels concatenated)
+    gives every map's sums, the same numbers as one ``exact`` per map, for the
+    cost of about one (the angle and table lookup of each pair are most of it).
+    """
+
+    SOURCE = 128
+
+    def __init__(self, names):
+        self.names = list(dict.fromkeys(names))
+        self.cubes = {}  # name -> its 128² cube
+        self.done = {}  # (roughness, texels) -> {name: (N, C) float64}
+
+    def reference(self, folder, name, normals, roughness):
+        """``exact`` of map ``name`` (in ``folder/latlong``) at ``normals``, ``(N, C)``."""
+        key = (roughness, normals.tobytes())
+        if name not in self.done.get(key, {}):
+            cube = lp.get_projection("cube")
+            names = [n for n in self.names if n != name] + [name]
+            for n in names:
+                if n not in self.cubes and (folder / "latlong" / n).exists():
+                    self.cubes[n] = lp.load(folder / "latlong" / n).to(cube, self.SOURCE)
+            names = [n for n in names if n in self.cubes]
+            side = np.concatenate([self.cubes[n].faces for n in names], axis=-1)
+            got = cv.exact(lp.EnvMap(side, cube), normals, pf.lobe_table("ggx", roughness))
+            cuts = np.cumsum([0] + [self.cubes[n].channels for n in names])
+            self.done[key] = {
+                n: got[:, a:b] for n, a, b in zip(names, cuts[:-1], cuts[1:], strict=True)
+            }
+        return self.done[key][name]
+
+
+@pytest.fixture(scope="module")
+def exact_on_real_maps(request):
+    """One :class:`ExactOnRealMaps` for the real maps this session tests."""
+    names = [
+        item.callspec.params["name"]
+        for item in request.session.items
+        if getattr(item, "originalname", "") == "test_direct_matches_exact_on_real_maps"
+    ]
+    return ExactOnRealMaps(names or REAL_MAPS)
+
+
 @pytest.mark.parametrize("name", REAL_MAPS)
-def test_direct_matches_exact_on_real_maps(shared_data, name):
+def test_direct_matches_exact_on_real_maps(shared_data, exact_on_real_maps, name):
     """The issue's bar on every map of ../shared/data/latlong, every level of a
     256² chain: <= 1 % relative RMS and <= 5 % on the worst texel against
     ``exact`` (source 128², float64), by luminance, on 300 random texels per
-    level (all of them for the 8² level)."""
+    level (the same texels for every map; the references of all the maps are
+    computed together, :class:`ExactOnRealMaps`)."""
     path = shared_data / "latlong" / name
     if not path.exists():
         pytest.skip(f"{path} not found")
@@ -149,12 +198,27 @@ def test_direct_matches_exact_on_real_maps(shared_data, name):
     for m, i in zip(maps[1:], info[1:], strict=True):
         d = m.projection.directions(m.shape)[0].reshape(-1, 3)
         idx = np.sort(rng.choice(len(d), min(300, len(d)), replace=False))
-        ref = pf.exact(env, d[idx], "ggx", i["roughness"], source_size=128)[:, :3] @ lum
+        ref = exact_on_real_maps.reference(shared_data, name, d[idx], i["roughness"])
+        ref = ref[:, :3] @ lum
         got = m.faces.reshape(-1, m.channels)[idx, :3].astype(np.float64) @ lum
         rel = (got - ref) / ref
         rms, worst = np.sqrt(np.mean(rel**2)), np.max(np.abs(rel))
         print(f"{name} level {i['level']}: RMS {rms:.4f} worst {worst:.4f}")
         assert rms <= 0.01 and worst <= 0.05, (name, i, rms, worst)
+
+
+def test_exact_on_real_maps_together_is_exact_for_each(shared_data):
+    """:class:`ExactOnRealMaps` gives each map what ``exact`` gives it alone, to
+    the last bit (two maps, a 4-channel EXR first; 40 texels of a 32² level)."""
+    names = ["KernerEnvLatLong.exr", "rooitou_park_1k.hdr"]
+    if not all((shared_data / "latlong" / n).exists() for n in names):
+        pytest.skip("KernerEnvLatLong.exr or rooitou_park_1k.hdr not found")
+    cube = lp.get_projection("cube")
+    d = cube.directions(cube.shape(32))[0].reshape(-1, 3)[::150]
+    together = ExactOnRealMaps(names)
+    for n in names:
+        alone = pf.exact(lp.load(shared_data / "latlong" / n), d, "ggx", 0.4, source_size=128)
+        np.testing.assert_array_equal(together.reference(shared_data, n, d, 0.4), alone)
 
 
 def test_schedules_and_cmft_powers():
@@ -375,8 +439,6 @@ def test_levels_in_other_projections_are_the_lobe_at_their_texels(projection, me
 def test_direct_refuses_non_finite_bins_before_its_kernel():
     """Called below ``prefilter``'s own check, ``direct`` still never hands a
     NaN direction to the kernel (which would turn it into a table index)."""
-    from lightprobe.lighting import convolve as cv
-
     faces = np.ones((6, 8, 8, 3), np.float32)
     faces[2, 3, 3] = np.nan
     bins = cv.source_bins(lp.EnvMap(faces, lp.get_projection("cube")))
