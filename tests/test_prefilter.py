@@ -44,12 +44,20 @@ def test_level_zero_is_the_mirror_image():
     np.testing.assert_allclose(maps[0].faces, env.to("cube", 32).faces, rtol=1e-6)
 
 
+#: ``exact``'s answers by their arguments: the tests of ``direct`` and ``fis``
+#: on one map ask for the same reference.
+_EXACT = {}
+
+
 def level_vs_exact(env, m, i, source_size=64, lobe="ggx"):
     d, _ = m.projection.directions(m.shape)
+    d = d.reshape(-1, 3)
     param = i.get("roughness", i.get("specular_power"))
-    ref = pf.exact(env, d.reshape(-1, 3), lobe, param, source_size=source_size)
+    key = (env.projection.name, env.faces.tobytes(), d.tobytes(), lobe, param, source_size)
+    if key not in _EXACT:
+        _EXACT[key] = pf.exact(env, d, lobe, param, source_size=source_size)
     got = m.faces.reshape(-1, m.channels).astype(np.float64)
-    return got, ref
+    return got, _EXACT[key]
 
 
 @pytest.mark.parametrize("method", ["direct", "fis"])
