@@ -60,6 +60,7 @@ GROUPS = {
     "tests/test_stream.py": "stream",
     "tests/test_stream_rips.py": "stream",
     "tests/test_tiled.py": "stream",
+    "tests/test_stream_area.py": "stream",
 }
 
 
