@@ -594,11 +594,9 @@ def _affine_texel(t, fyx, taps, values, mark, lev, rips, out, hit, acc):
                 v = w0 * values[b, c] + w1 * values[b + 1, c]
                 acc[c] += v + w2 * values[b + s, c] + w3 * values[b + s + 1, c]
             if mark.size and not h:
-                h = mark[b] != 0 or mark[b + 1] != 0 or mark[b + s] != 0 or mark[b + s + 1] != 0
+                h = _quad_marked(mark, b, s)
     hit[t] = h
-    inv = 1.0 / (kx * ky)
-    for c in range(acc.size):
-        out[t, c] = acc[c] * inv
+    _mean_out(out, t, acc, kx * ky)
 
 
 @nb.njit(cache=True, inline="always")
@@ -628,9 +626,21 @@ def _rip_texel(t, fyx, taps, rips, mark, lev, out, hit, acc):
             _rip_tap(acc, rips.values, tab, px, py, lx, ly)
             if mark.size and not h:
                 b, s, _, _ = level_texel(0, px, py, mlev[0], mlev[1], mlev[2], mlev[3])
-                h = mark[b] != 0 or mark[b + 1] != 0 or mark[b + s] != 0 or mark[b + s + 1] != 0
+                h = _quad_marked(mark, b, s)
     hit[t] = h
-    inv = 1.0 / (kx * ky)
+    _mean_out(out, t, acc, kx * ky)
+
+
+@nb.njit(cache=True, inline="always")
+def _quad_marked(mark, b, s):
+    """Whether a bilinear tap's four texels at ``b`` (rows ``s`` apart) hold a mark."""
+    return mark[b] != 0 or mark[b + 1] != 0 or mark[b + s] != 0 or mark[b + s + 1] != 0
+
+
+@nb.njit(cache=True, inline="always")
+def _mean_out(out, t, acc, n):
+    """``out[t] = acc / n``: a texel's mean of its ``n`` samples."""
+    inv = 1.0 / n
     for c in range(acc.size):
         out[t, c] = acc[c] * inv
 
