@@ -32,6 +32,17 @@ _GH_W = np.array(
 )
 
 
+@nb.njit(cache=True, inline="always")
+def _child_run(near, r, k_n, g_n):
+    """The run of consecutive coarse texels ``near[r:e]`` (of the ``k_n``
+    listed) and their children's span ``k0:k1`` among the fine texels
+    (``g_n`` children a coarse texel, stored contiguously): ``(e, k0, k1)``."""
+    e = r + 1
+    while e < k_n and near[e] == near[e - 1] + 1:
+        e += 1
+    return e, near[r] * g_n, (near[e - 1] + 1) * g_n
+
+
 @nb.njit(cache=True, fastmath=True, inline="always")
 def _coarse_weight(c, spread, tab, lap, half, scale, top, zero):
     """A coarse texel's weight ``max(K + s ∇²K, 0)`` at ``n·d = c``, both read
@@ -212,10 +223,7 @@ def power_band(i0, i1, normals, src, rule, rungs, pick, lmax, cand, near, out):
             acc[:] = zero
             r = 0
             while r < k_n:  # runs of consecutive near texels: their children are contiguous
-                e = r + 1
-                while e < k_n and near[e] == near[e - 1] + 1:
-                    e += 1
-                k0, k1 = near[r] * g_n, (near[e - 1] + 1) * g_n
+                e, k0, k1 = _child_run(near, r, k_n, g_n)
                 x, y, z = fx[k0:k1], fy[k0:k1], fz[k0:k1]
                 v0, v1, v2, v3 = f0[k0:k1], f1[k0:k1], f2[k0:k1], f3[k0:k1]
                 s00 = s01 = s02 = s03 = s10 = s11 = s12 = s13 = zero
@@ -444,10 +452,7 @@ def lobe_sum(lo, hi, nt, src, rule, rungs, blocks, out):
                         k_n += 1
             r = 0
             while r < k_n:  # runs of consecutive near texels: their children are contiguous
-                e = r + 1
-                while e < k_n and near[e] == near[e - 1] + 1:
-                    e += 1
-                k0, k1 = near[r] * g_n, (near[e - 1] + 1) * g_n
+                e, k0, k1 = _child_run(near, r, k_n, g_n)
                 # views from 0: LLVM vectorises this loop over them, not over
                 # k0:k1 of the whole arrays (bench/README.md, "Lighting")
                 x, y, z = fx[k0:k1], fy[k0:k1], fz[k0:k1]
