@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from synthetic import energy, sunny
-from test_stream_rips import _area_truth, _checker
+from test_stream_rips import _against_truth, _checker
 
 from lightprobe import resample as rs
 from lightprobe import streamgrids
@@ -40,12 +40,7 @@ def _kinds(src_shape, n, m=None):
     "h,n,rot", [(128, 64, None), (128, 50, None), (128, 80, (20.0, 35.0, 10.0))]
 )
 def test_area_taps_are_at_least_as_close_to_the_area_integral_as_the_plan(h, n, rot):
-    m = None if rot is None else rotation_matrix(*rot)
-    x = _checker(h)
-    truth = _area_truth(x, n, m)
-    shape = CUBE.shape(n)
-    out = rs.resample(x, LL, CUBE, shape, m, preserve_energy=False, method="stream")
-    plan = rs.resample(x, LL, CUBE, shape, m, preserve_energy=False, method="stream-plan")
+    m, x, shape, truth, out, plan = _against_truth(h, n, rot)
     on = _kinds(x.shape[:3], n, m) == ks.AREA
     assert on.mean() > 0.4  # most texels at 1-1.6x minification
     mu = truth.mean()

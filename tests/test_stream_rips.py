@@ -71,14 +71,21 @@ def _halvings(src_shape, n, m=None, same=False):
     return (*got, (lev == plan[0]) & (nx == plan[1]) & (ny == plan[2]))
 
 
-@pytest.mark.parametrize("h,n,rot", [(128, 32, None), (256, 32, (20.0, 35.0, 10.0))])
-def test_halved_levels_keep_the_area_filter_s_accuracy(h, n, rot):
+def _against_truth(h, n, rot):
+    """A ``2h x h`` checker to cube ``n`` (turned by ``rot``): the matrix, the
+    source, the cube's shape, the float64 area integral, the streamed result
+    and the plan operator's (both without the energy step)."""
     m = None if rot is None else rotation_matrix(*rot)
     x = _checker(h)
-    truth = _area_truth(x, n, m)
     shape = CUBE.shape(n)
     out = rs.resample(x, LL, CUBE, shape, m, preserve_energy=False, method="stream")
     plan = rs.resample(x, LL, CUBE, shape, m, preserve_energy=False, method="stream-plan")
+    return m, x, shape, _area_truth(x, n, m), out, plan
+
+
+@pytest.mark.parametrize("h,n,rot", [(128, 32, None), (256, 32, (20.0, 35.0, 10.0))])
+def test_halved_levels_keep_the_area_filter_s_accuracy(h, n, rot):
+    m, x, shape, truth, out, plan = _against_truth(h, n, rot)
     d, _ = CUBE.directions(shape)
     one_tap = rs.sample(x, LL, d if m is None else d @ np.asarray(m).T)  # py360convert's kind
     err = {k: np.abs(v - truth).mean((1, 2, 3)) / truth.mean() for k, v in
